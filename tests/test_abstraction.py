@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bmdp_mc.abstraction import Abstraction, ActionError, build, load
+from bmdp_mc.abstraction.boundary import triangle_intervals
 from bmdp_mc.abstraction.build import AbstractionError
 from bmdp_mc.abstraction.intervals import FAILURE_LABEL
 from bmdp_mc.abstraction.validate import check_pair, validate
@@ -76,21 +77,23 @@ def test_warehouse_intervals_are_valid(warehouse):
     assert m.initial == int(a.locate(np.array([[1.0, 1.0]]))[0])
 
 
-def test_intervals_are_exactly_the_node_minima_and_maxima(warehouse):
-    """No epsilon padding: lo and hi are the min and max over the nodes of the merged exit
-    probabilities, bit for bit (so exact zeros stay zeros), and unreachable successors are absent."""
+def test_intervals_are_exactly_the_extremes_over_the_states(warehouse):
+    """No epsilon padding: lo and hi are the min and max of the merged exit probabilities over the
+    coarse nodes beyond the strip and the strip's nodes beyond the margin, recomputed here from the
+    saved chain data, bit for bit (so exact zeros stay zeros); unreachable successors are absent."""
     a = warehouse
+    o = a.options
     for q in range(0, a.num_triangles, 7):
         nb = a.triangulation.neighbors[q]
-        succ_of_edge = np.where(nb >= 0, nb, a.failure)
-        for t in a.actions(q):
-            exits = np.clip(a.node_exits(q, t), 0, 1)
-            expected = {}
-            for s in sorted(set(succ_of_edge.tolist())):
-                p = exits[:, succ_of_edge == s].sum(axis=1) if (succ_of_edge == s).sum() > 1 else exits[:, succ_of_edge == s][:, 0]
-                if p.max() > 0:
-                    expected[s] = (p.min(), p.max())
-            assert a.intervals(q, t) == expected
+        choices = [(a.node_policy(q, t).astype(np.int64), a.node_exits(q, t)) for t in a.actions(q)]
+        recomputed = triangle_intervals(
+            a.triangles[q], a.chain_nodes(q), choices, np.where(nb >= 0, nb, a.failure), h=o["h"],
+            directions=o["directions"], sigma=0.1, umax=1.0, margin=o["margin"], origin=o["origin"],
+            factor=o["strip_factor"], width=o["strip_width"],
+        )
+        for t, (succ, lo, hi) in zip(a.actions(q), recomputed):
+            assert a.intervals(q, t) == {int(s): (float(l), float(u)) for s, l, u in zip(succ, lo, hi)}
+            assert np.all(hi > 0)
 
 
 def test_api_errors_name_the_culprit(small):
@@ -244,6 +247,21 @@ def test_validate_report_and_cli(small, small_file, tmp_path, capsys):
     assert report.max_gap >= report.mean_gap >= 0
     again = validate(small, pairs=4, paths=300, seed=3, start="node")
     assert again.to_dict()["pairs"] == report.to_dict()["pairs"]  # seeded: reproducible
+    # the share over starts far enough from the edges for the intervals' guarantee, separately
+    uniform = validate(small, pairs=12, paths=200, seed=4)
+    covered = small.options["margin"] + 1 / small.options["strip_factor"]
+    assert uniform.covered_distance == covered
+    far = [p for p in uniform.pairs if p.edge_distance >= covered]
+    assert 0 < len(far) < len(uniform.pairs)
+    assert uniform.checks_beyond == sum(len(p.inside) for p in far)
+    assert uniform.share_inside_beyond == np.mean([b for p in far for b in p.inside])
+    h = small.options["h"]
+    for p in uniform.pairs:
+        corners = small.triangles[p.triangle]
+        x = np.array(p.start)
+        d = min(abs((b - a)[0] * (x - a)[1] - (b - a)[1] * (x - a)[0]) / np.linalg.norm(b - a)
+                for a, b in zip(corners, np.roll(corners, -1, axis=0)))
+        assert abs(p.edge_distance - d / h) < 1e-9
 
     out = tmp_path / "small.npz"
     assert main(["abstract", str(small_file), "-o", str(out), "--density", "150", "--jobs", "1"]) == 0

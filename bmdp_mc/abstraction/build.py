@@ -20,6 +20,7 @@ from ..errors import BmdpError
 from ..progress import progress_bar
 from ..triangulation import triangulate
 from ..workspace import Workspace, load_workspace
+from .boundary import FACTOR, MARGIN, WIDTH, triangle_intervals
 from .chain import DIRECTION_COUNTS, triangle_chain
 from .controllers import TIME_WEIGHT, solve_batch
 from .intervals import FAILURE_LABEL, assemble_imdp
@@ -43,9 +44,11 @@ class AbstractionError(BmdpError, ValueError):
 
 
 def _solve_triangles(
-    corners: np.ndarray, targets: list[list[int]], h: float, sigma: float, umax: float, directions: int, first: int
-) -> tuple[list[np.ndarray], list[list[np.ndarray]], list[list[np.ndarray]]]:
-    """Worker: nodes, per-choice policies and exits for a batch of triangles (``first`` numbers them)."""
+    corners: np.ndarray, targets: list[list[int]], successors: np.ndarray, h: float, sigma: float, umax: float,
+    directions: int, margin: float, first: int,
+) -> tuple[list[np.ndarray], list[list[np.ndarray]], list[list[np.ndarray]], list[list[tuple]]]:
+    """Worker: nodes, per-choice policies, exits and intervals for a batch of triangles (``first``
+    numbers them; ``successors`` (k, 3) the successor state across each edge)."""
     origin = (ORIGIN[0] * h, ORIGIN[1] * h)
     chains = [triangle_chain(c, h=h, sigma=sigma, umax=umax, directions=directions, origin=origin) for c in corners]
     for i, chain in enumerate(chains):
@@ -57,12 +60,20 @@ def _solve_triangles(
     results = iter(
         solve_batch(list(corners), chains, targets, time_cost=TIME_WEIGHT * umax / h, diffusion=0.5 * sigma * sigma, umax=umax)
     )
-    policies, exits = [], []
-    for edges in targets:
+    policies, exits, intervals = [], [], []
+    for c, chain, edges, succ in zip(corners, chains, targets, successors):
         done = [next(results) for _ in edges]
         policies.append([p.astype(np.int8) for p, _ in done])
         exits.append([x for _, x in done])
-    return [c.nodes for c in chains], policies, exits
+        intervals.append(
+            triangle_intervals(
+                c, chain.nodes, done, succ, h=h, directions=directions, sigma=sigma, umax=umax, margin=margin,
+                origin=origin,
+            )
+            if edges
+            else []
+        )
+    return [c.nodes for c in chains], policies, exits, intervals
 
 
 def _solve_star(args: tuple) -> tuple:
@@ -75,6 +86,7 @@ def build(
     density: float = DEFAULT_DENSITY,
     triangles: int | None = None,
     directions: int = DEFAULT_DIRECTIONS,
+    margin: float = MARGIN,
     jobs: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
 ) -> Abstraction:
@@ -82,7 +94,8 @@ def build(
 
     ``density`` is chain nodes per unit area (lattice spacing ``h = density ** -0.5``), ``triangles``
     the target triangle count (default: the workspace's), ``directions`` the number of full-speed
-    controls (8 or 16), ``jobs`` the number of processes (default: all cores). ``progress`` is a
+    controls (8 or 16), ``margin`` (in lattice spacings) how far from the edges the start points lie
+    whose exit probabilities the intervals bound (:mod:`.boundary`), ``jobs`` the number of processes (default: all cores). ``progress`` is a
     callable ``(done, total)`` called after each batch of triangles (True: a bar on stderr).
     """
     started = time.perf_counter()
@@ -91,6 +104,8 @@ def build(
         raise AbstractionError(f"density must be a positive number, got {density!r}")
     if directions not in DIRECTION_COUNTS:
         raise AbstractionError(f"directions must be one of {DIRECTION_COUNTS}, got {directions!r}")
+    if not (isinstance(margin, (int, float)) and 0 <= margin < WIDTH):
+        raise AbstractionError(f"margin must be a number in [0, {WIDTH:g}) lattice spacings, got {margin!r}")
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs < 1:
         raise AbstractionError(f"jobs must be at least 1, got {jobs}")
@@ -103,8 +118,11 @@ def build(
     h = 1.0 / math.sqrt(float(density))
     sigma, umax = float(ws.robot.sigma), float(ws.robot.umax)
     targets = [[e for e in range(3) if tri.neighbors[q, e] >= 0] for q in range(n)]
+    successors = np.where(tri.neighbors >= 0, tri.neighbors, n)
     tasks = [
-        (tri.points[s: s + BATCH], targets[s: s + BATCH], h, sigma, umax, directions, s) for s in range(0, n, BATCH)
+        (tri.points[s: s + BATCH], targets[s: s + BATCH], successors[s: s + BATCH], h, sigma, umax, directions,
+         float(margin), s)
+        for s in range(0, n, BATCH)
     ]
     outputs = []
     if jobs == 1 or len(tasks) == 1:
@@ -127,11 +145,12 @@ def build(
     nodes = [x for out in outputs for x in out[0]]
     policies = [x for out in outputs for x in out[1]]
     exits = [x for out in outputs for x in out[2]]
+    intervals = [x for out in outputs for x in out[3]]
 
     start = tri.locate(np.array([ws.start]))[0]
     if start < 0:
         raise AbstractionError(f"the start point {ws.start} lies in no triangle")
-    imdp = assemble_imdp(tri.neighbors, targets, exits, tri.region, tri.region_names, int(start))
+    imdp = assemble_imdp(tri.neighbors, targets, intervals, tri.region, tri.region_names, int(start))
 
     choice_edge = np.concatenate([np.array(t if t else [-1], dtype=np.int64) for t in targets] + [np.array([-1])])
     rows = [x for per in exits for x in per]
@@ -150,6 +169,9 @@ def build(
             "origin": [ORIGIN[0] * h, ORIGIN[1] * h],
             "triangles": n,
             "directions": int(directions),
+            "margin": float(margin),
+            "strip_factor": FACTOR,
+            "strip_width": WIDTH,
             "time_weight": TIME_WEIGHT,
             "batch": BATCH,
         },

@@ -31,12 +31,13 @@ by half-planes (the refined chain of :mod:`.refine` uses a triangle cut by a win
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 __all__ = [
     "LATTICE_VECTORS", "DIRECTION_COUNTS", "TriangleChain", "triangle_chain", "direction_vectors", "bernoulli",
-    "lattice_region", "fitted_rates", "lattice_frame", "direction_table",
+    "lattice_region", "lattice_subset", "fitted_rates", "lattice_frame", "direction_table", "to_lattice", "node_table", "nearest_in_table",
 ]
 
 #: Lattice vectors sorted by angle: axis, diagonal and knight moves (integer lattice units).
@@ -140,6 +141,17 @@ def lattice_region(
     ``frac`` (n, V) the arm length as a fraction of the lattice vector (1 for node to node). Nodes
     are numbered row by row along the shorter side of the box (a narrow band matrix).
     """
+    return lattice_subset(planes, offsets, lo, hi, vectors)[:3]
+
+
+def lattice_subset(
+    planes: np.ndarray, offsets: np.ndarray, lo: np.ndarray, hi: np.ndarray, vectors: np.ndarray,
+    keep: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`lattice_region` for the region's lattice points selected by ``keep`` (a function of
+    the (B, 2) lattice points returning a mask; default all). An arm ending at a point of the region
+    that is not selected has the target ``n + sides + k`` for the k-th such point; the fourth value
+    holds their lattice coordinates (K, 2)."""
     width = hi[0] - lo[0] + 1
     height = hi[1] - lo[1] + 1
     layout = "xy" if width <= height else "ij"
@@ -147,26 +159,26 @@ def lattice_region(
     ij = np.stack([ii.ravel(), jj.ravel()], axis=1)
     dist = ij @ planes.T + offsets
     inside = dist.min(axis=1) > _NODE_EPS
+    chosen = inside if keep is None else inside & keep(ij)
     index = np.full(len(ij), -1, dtype=np.int64)
-    n = int(inside.sum())
-    index[inside] = np.arange(n)
-    nodes_ij = ij[inside]
-    dist_n = dist[inside]
-    target = np.empty((n, len(vectors)), dtype=np.int64)
-    frac = np.ones((n, len(vectors)))
-    for v, step in enumerate(vectors):
-        nb = nodes_ij + step
-        ok = (nb >= lo).all(axis=1) & (nb <= hi).all(axis=1)
-        pos = (nb[:, 1] - lo[1]) * width + (nb[:, 0] - lo[0]) if layout == "xy" else (nb[:, 0] - lo[0]) * height + (nb[:, 1] - lo[1])
-        nb_index = np.where(ok, index[np.where(ok, pos, 0)], -1)
-        rate = planes @ step  # change of each side's distance along the arm
-        with np.errstate(divide="ignore"):
-            t_hit = np.where(rate < 0, dist_n / np.where(rate < 0, -rate, 1.0), np.inf)
-        side = np.argmin(t_hit, axis=1)
-        exits = nb_index < 0
-        target[:, v] = np.where(exits, n + side, nb_index)
-        frac[:, v] = np.where(exits, np.minimum(t_hit[np.arange(n), side], 1.0 + 1e-12), 1.0)
-    return nodes_ij, target, frac
+    n = int(chosen.sum())
+    index[chosen] = np.arange(n)
+    others = inside & ~chosen
+    index[others] = n + len(planes) + np.arange(int(others.sum()))
+    nodes_ij = ij[chosen]
+    dist_n = dist[chosen]
+    nb = nodes_ij[:, None, :] + vectors[None, :, :]  # (n, V, 2) arm ends
+    ok = ((nb >= lo) & (nb <= hi)).all(axis=2)
+    pos = (nb[..., 1] - lo[1]) * width + (nb[..., 0] - lo[0]) if layout == "xy" else (nb[..., 0] - lo[0]) * height + (nb[..., 1] - lo[1])
+    nb_index = np.where(ok, index[np.where(ok, pos, 0)], -1)
+    rate = np.stack([planes @ step for step in vectors])  # (V, sides): change of each side's distance along the arm
+    with np.errstate(divide="ignore"):
+        t_hit = np.where(rate < 0, dist_n[:, None, :] / np.where(rate < 0, -rate, 1.0), np.inf)  # (n, V, sides)
+    side = np.argmin(t_hit, axis=2)
+    exits = nb_index < 0
+    target = np.where(exits, n + side, nb_index)
+    frac = np.where(exits, np.minimum(np.take_along_axis(t_hit, side[..., None], axis=2)[..., 0], 1.0 + 1e-12), 1.0)
+    return nodes_ij, target, frac, ij[others]
 
 
 def fitted_rates(arms: np.ndarray, sigma: float, umax: float) -> np.ndarray:
@@ -187,6 +199,37 @@ def lattice_frame(angle: float) -> np.ndarray:
     """Rotation matrix (2, 2) from lattice to world directions."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
+
+
+def to_lattice(points: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0) -> np.ndarray:
+    """(m, 2) lattice coordinates (units of ``h``) of the (m, 2) world ``points``."""
+    return (np.asarray(points, dtype=float).reshape(-1, 2) - np.asarray(origin, dtype=float)) @ lattice_frame(angle) / h
+
+
+def node_table(
+    nodes: np.ndarray, corners: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The node nearest to each lattice point of the bounding box of ``corners`` (one lattice point of
+    margin): ``(lo, index)`` with ``index[i - lo[0], j - lo[1]]`` the row of ``nodes`` (N, 2)."""
+    from scipy.spatial import cKDTree
+
+    ij = np.rint(to_lattice(corners, h=h, origin=origin, angle=angle)).astype(np.int64)
+    lo, hi = ij.min(axis=0) - 1, ij.max(axis=0) + 1
+    ii, jj = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1), indexing="ij")
+    grid = np.stack([ii.ravel(), jj.ravel()], axis=1).astype(float)
+    world = np.asarray(origin, dtype=float) + (grid * h) @ lattice_frame(angle).T
+    return lo, cKDTree(nodes).query(world)[1].reshape(ii.shape)
+
+
+def nearest_in_table(
+    table: tuple[np.ndarray, np.ndarray], points: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float],
+    angle: float = 0.0,
+) -> np.ndarray:
+    """(m,) entry of a :func:`node_table` at the lattice point nearest to each of the (m, 2) points."""
+    lo, index = table
+    ij = np.rint(to_lattice(points, h=h, origin=origin, angle=angle)).astype(np.int64) - lo
+    np.clip(ij, 0, np.array(index.shape) - 1, out=ij)
+    return index[ij[:, 0], ij[:, 1]]
 
 
 def triangle_chain(

@@ -1,10 +1,11 @@
-"""Interval transition probabilities from the per-node exit distributions, and the interval MDP.
+"""Interval transition probabilities from per-state exit distributions, and the interval MDP.
 
-For a choice (triangle q, target) each chain node of q has a distribution over the successors of q
+For a choice (triangle q, target) each chain state of q has a distribution over the successors of q
 (the neighbour across each edge, the failure state for an edge on the free-space boundary; two
-boundary edges merge into failure). The interval of a successor is [min, max] over the nodes. Each
-node's distribution sums to 1 up to rounding, so ``sum lo <= 1 <= sum hi`` holds by construction;
-successors no node can reach (max exactly 0) are left out and zero lower bounds stay exactly zero.
+boundary edges merge into failure). The interval of a successor is [min, max] over the states (which
+states: :mod:`.boundary`). Each state's distribution sums to 1 up to rounding, so
+``sum lo <= 1 <= sum hi`` holds by construction; successors no state can reach (max exactly 0) are
+left out and zero lower bounds stay exactly zero.
 """
 
 from __future__ import annotations
@@ -46,11 +47,11 @@ def merge_exits(exits: np.ndarray, edge_successors: np.ndarray) -> tuple[np.ndar
 
 
 def node_intervals(exits: np.ndarray, edge_successors: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Successors and [lo, hi] over the nodes for one choice, from the (N, 3) exit probabilities."""
+    """Successors and [lo, hi] over the states of one choice, from their (N, 3) exit probabilities."""
     total = exits.sum(axis=1)
     if np.any(np.abs(total - 1.0) > _ROUNDING):
         worst = float(total[np.argmax(np.abs(total - 1.0))])
-        raise ArithmeticError(f"a chain node's exit distribution sums to {worst!r}, not 1")
+        raise ArithmeticError(f"a chain state's exit distribution sums to {worst!r}, not 1")
     succ, probs = merge_exits(np.clip(exits, 0.0, 1.0), edge_successors)
     lo, hi = probs.min(axis=0), probs.max(axis=0)
     keep = hi > 0.0
@@ -60,7 +61,7 @@ def node_intervals(exits: np.ndarray, edge_successors: np.ndarray) -> tuple[np.n
 def assemble_imdp(
     neighbors: np.ndarray,
     choice_targets: list[list[int]],
-    choice_exits: list[list[np.ndarray]],
+    choice_intervals: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]],
     region: np.ndarray,
     region_names: tuple[str, ...],
     initial: int,
@@ -68,7 +69,7 @@ def assemble_imdp(
     """The interval MDP: states are the triangles plus a final failure state.
 
     ``choice_targets[q]`` lists the local target edges of triangle ``q`` (empty: the ``idle`` action),
-    ``choice_exits[q][j]`` the (N_q, 3) exit probabilities of its j-th choice.
+    ``choice_intervals[q][j]`` the (successors, lo, hi) of its j-th choice (:func:`node_intervals`).
     """
     n = len(neighbors)
     failure = n
@@ -85,11 +86,10 @@ def assemble_imdp(
 
     one = np.ones(1)
     for q in range(n):
-        edge_succ = successors_of(neighbors[q], failure)
         if not choice_targets[q]:
             add(IDLE_ACTION, np.array([failure]), one, one)
-        for edge, exits in zip(choice_targets[q], choice_exits[q]):
-            add(action_name(int(neighbors[q, edge])), *node_intervals(exits, edge_succ))
+        for edge, interval in zip(choice_targets[q], choice_intervals[q]):
+            add(action_name(int(neighbors[q, edge])), *interval)
         choice_offsets.append(len(actions))
     add(ABSORB_ACTION, np.array([failure]), one, one)
     choice_offsets.append(len(actions))

@@ -14,7 +14,7 @@ from ..errors import BmdpError
 from ..imdp import IMDP
 from ..triangulation import Triangulation
 from ..workspace import Workspace
-from .chain import direction_vectors
+from .chain import direction_vectors, nearest_in_table, node_table
 from .intervals import merge_exits, successors_of
 from .montecarlo import edge_frames
 
@@ -147,39 +147,28 @@ class Abstraction:
         direction of the nearest node."""
         key = ("table", q, action)
         if key not in self._cache:
-            lo, index = self._lattice(q)
-            self._cache[key] = (lo, np.array(index.shape), self.node_policy(q, action)[index])
-        lo, shape, table = self._cache[key]
-        ij = np.rint(self._to_lattice(np.asarray(points, dtype=float).reshape(-1, 2))).astype(np.int64) - lo
-        np.clip(ij, 0, shape - 1, out=ij)
-        return table[ij[:, 0], ij[:, 1]]
+            lo, index = self.node_table(q)
+            self._cache[key] = (lo, self.node_policy(q, action)[index])
+        return nearest_in_table(self._cache[key], points, **self._frame)
 
     def nearest_node(self, q: int, points: np.ndarray) -> np.ndarray:
         """(m,) index (within ``q``) of the chain node of ``q`` nearest to each of the (m, 2) points."""
         return self._tree(q).query(np.asarray(points, dtype=float).reshape(-1, 2))[1]
 
-    def _to_lattice(self, points: np.ndarray) -> np.ndarray:
-        angle = float(self.options.get("angle", 0.0))
-        c, s = np.cos(angle), np.sin(angle)
-        origin = np.asarray(self.options.get("origin", (0.0, 0.0)), dtype=float)
-        return (points - origin) @ np.array([[c, -s], [s, c]]) / float(self.options["h"])
+    @cached_property
+    def _frame(self) -> dict[str, Any]:
+        return {
+            "h": float(self.options["h"]),
+            "origin": np.asarray(self.options.get("origin", (0.0, 0.0)), dtype=float),
+            "angle": float(self.options.get("angle", 0.0)),
+        }
 
-    def _lattice(self, q: int) -> tuple[np.ndarray, np.ndarray]:
+    def node_table(self, q: int) -> tuple[np.ndarray, np.ndarray]:
         """Lowest lattice index of the bounding box of ``q`` (one lattice point of margin) and, per
-        lattice point of the box, the index of the nearest node of ``q``."""
+        lattice point of the box, the index of the nearest node of ``q`` (:func:`~.chain.node_table`)."""
         key = ("lattice", q)
         if key not in self._cache:
-            corners = np.rint(self._to_lattice(self.triangles[q])).astype(np.int64)
-            lo = corners.min(axis=0) - 1
-            hi = corners.max(axis=0) + 1
-            ii, jj = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1), indexing="ij")
-            grid = np.stack([ii.ravel(), jj.ravel()], axis=1).astype(float)
-            angle = float(self.options.get("angle", 0.0))
-            c, s = np.cos(angle), np.sin(angle)
-            origin = np.asarray(self.options.get("origin", (0.0, 0.0)), dtype=float)
-            world = origin + (grid * float(self.options["h"])) @ np.array([[c, -s], [s, c]]).T
-            index = self.nearest_node(q, world).reshape(ii.shape)
-            self._cache[key] = (lo, index)
+            self._cache[key] = node_table(self.chain_nodes(q), self.triangles[q], **self._frame)
         return self._cache[key]
 
     def exit_distribution(

@@ -11,6 +11,12 @@ compared with
 * the chain's own prediction ``exit_distribution`` at the start point: the gap ``|pred - f|``, also in
   units of the standard error at ``p = pred`` (``max_z``: the sampling noise alone gives about 3.5
   over a few hundred checks, so the gap goal needs enough paths: 3.5 se <= 0.03 takes ~3500).
+
+Each pair records its start's distance to the nearest edge (``edge_distance``, in lattice spacings
+``h``). The intervals bound the exit probabilities of starts at least ``covered_distance`` = margin +
+``h / FACTOR`` from the edges (:mod:`~bmdp_mc.abstraction.boundary`); the report gives the share
+inside for those starts separately (``share_inside_beyond`` over ``checks_beyond``). Closer to an edge
+the exit probability through it tends to 1, so some starts there fall outside any useful interval.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import numpy as np
 
 from .model import Abstraction
 from .montecarlo import simulate_local_exits
+from .boundary import edge_distance
 from .intervals import merge_exits, successors_of
 
 __all__ = ["ValidationReport", "PairCheck", "validate", "START_MODES"]
@@ -45,6 +52,7 @@ class PairCheck:
     inside: list[bool]
     unexited: int
     chain: list[float] | None = None
+    edge_distance: float | None = None
 
     @property
     def chain_gap(self) -> float | None:
@@ -77,11 +85,20 @@ class ValidationReport:
     max_z: float = field(init=False)
     max_chain_gap: float | None = field(init=False)
     mean_chain_gap: float | None = field(init=False)
+    covered_distance: float | None = None
+    checks_beyond: int | None = field(init=False)
+    share_inside_beyond: float | None = field(init=False)
 
     def __post_init__(self) -> None:
         inside = [b for p in self.pairs for b in p.inside]
         self.checks = len(inside)
         self.share_inside = float(np.mean(inside)) if inside else 1.0
+        if self.covered_distance is None:
+            self.checks_beyond = self.share_inside_beyond = None
+        else:
+            beyond = [b for p in self.pairs if p.edge_distance >= self.covered_distance for b in p.inside]
+            self.checks_beyond = len(beyond)
+            self.share_inside_beyond = float(np.mean(beyond)) if beyond else 1.0
         gaps = [p.gap for p in self.pairs]
         self.max_gap = float(max(gaps, default=0.0))
         self.mean_gap = float(np.mean(gaps)) if gaps else 0.0
@@ -112,9 +129,15 @@ class ValidationReport:
             if self.max_chain_gap is not None
             else ""
         )
+        beyond = (
+            f"; from starts at least {self.covered_distance:.3g} h from the edges: {self.share_inside_beyond:.2%} "
+            f"of {self.checks_beyond}"
+            if self.covered_distance is not None
+            else ""
+        )
         return (
             f"{len(self.pairs)} pairs x {self.paths} paths (dt {self.dt:g}, start {self.start}): "
-            f"{self.share_inside:.2%} of {self.checks} successor frequencies inside [lo, hi] +- 3 se\n"
+            f"{self.share_inside:.2%} of {self.checks} successor frequencies inside [lo, hi] +- 3 se{beyond}\n"
             f"prediction gap |exit_distribution - frequency|: max {self.max_gap:.4f}, mean {self.mean_gap:.4f} "
             f"(largest gap / standard error {self.max_z:.2f})" + chain
         )
@@ -155,6 +178,7 @@ def check_pair(
         chain = [float(own[1][0, list(own[0]).index(s)]) if s in own[0] else 0.0 for s in succ]
     se = _standard_error(freq, paths)
     inside = (freq >= lo - 3 * se) & (freq <= hi + 3 * se)
+    distance = float(edge_distance(a.triangles[q], start[None, :])[0]) / float(a.options["h"])
     return PairCheck(
         triangle=int(q),
         action=int(action),
@@ -167,6 +191,7 @@ def check_pair(
         inside=inside.tolist(),
         unexited=int(np.count_nonzero(sample.edge < 0)),
         chain=chain,
+        edge_distance=distance,
     )
 
 
@@ -204,6 +229,9 @@ def validate(
             nodes = a.chain_nodes(q)
             point = nodes[int(rng.integers(len(nodes)))]
         checks.append(check_pair(a, q, action, point, paths=paths, dt=dt, rng=rng))
+    margin = a.options.get("margin")
+    covered = None if margin is None else float(margin) + 1.0 / float(a.options["strip_factor"])
     return ValidationReport(
-        pairs=checks, paths=paths, dt=dt, seed=seed, start=start, seconds=time.perf_counter() - started
+        pairs=checks, paths=paths, dt=dt, seed=seed, start=start, seconds=time.perf_counter() - started,
+        covered_distance=covered,
     )

@@ -1,5 +1,5 @@
-"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--jobs J]``: build and save the
-BMDP abstraction of a workspace."""
+"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--margin M] [--jobs J]``: build and
+save the BMDP abstraction of a workspace."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import sys
 
 from ..abstraction import build
 from ..abstraction.build import DEFAULT_DENSITY, DEFAULT_DIRECTIONS
+from ..abstraction.boundary import MARGIN
 from ..abstraction.chain import DIRECTION_COUNTS
 
 __all__ = ["register", "run"]
@@ -29,6 +30,9 @@ def register(subparsers) -> None:
                    help="target number of triangles (default: the workspace's, else 826)")
     p.add_argument("--directions", type=int, choices=DIRECTION_COUNTS, default=DEFAULT_DIRECTIONS,
                    help=f"full-speed control directions (default {DEFAULT_DIRECTIONS})")
+    p.add_argument("--margin", type=float, default=MARGIN, metavar="M",
+                   help="the intervals bound the exit probabilities of start points at least M lattice spacings "
+                   f"from the triangle's edges; smaller M: wider intervals (default {MARGIN:g})")
     p.add_argument("--jobs", type=int, default=None, metavar="J", help="worker processes (default: all cores)")
     p.set_defaults(run=run)
 
@@ -40,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
         density=args.density,
         triangles=args.triangles,
         directions=args.directions,
+        margin=args.margin,
         jobs=args.jobs,
         progress=sys.stderr.isatty(),
     )
