@@ -6,7 +6,9 @@ by defining ``main_job_rows(context: Context, specs: dict[str, str]) -> list[Row
 ``--with-<name>``), so that every method runs on the same workspace, specs, run count and seed.
 
 The abstraction is cached as ``DIR/cache/abstraction-<key>.npz``, ``key`` hashing the workspace digest,
-the build options and the abstraction file format; it is rebuilt only when one of them changes. The
+the build options, the abstraction file format and the version of the construction
+(:data:`~bmdp_mc.abstraction.build.CONSTRUCTION`, with the default margin); it is rebuilt only when one
+of them changes. The
 abstraction time in the table is the build's wall time, stored in the file (so a cached run reports
 the time of the build that made it). Before the first plan a one-line formula is translated and a
 two-state model solved once, so that loading the LTL parser and the solver's compiled kernels (one-time
@@ -83,8 +85,13 @@ class Context:
 
 def _cache_key(ws: Workspace, options: dict[str, Any]) -> str:
     from .abstraction import FORMAT
+    from .abstraction.boundary import MARGIN
+    from .abstraction.build import CONSTRUCTION
 
-    text = json.dumps({"workspace": ws.digest(), "options": options, "format": FORMAT}, sort_keys=True)
+    text = json.dumps(
+        {"workspace": ws.digest(), "options": options, "format": FORMAT, "construction": CONSTRUCTION, "margin": MARGIN},
+        sort_keys=True,
+    )
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

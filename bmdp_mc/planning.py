@@ -186,6 +186,20 @@ class Plan:
         """Write the policy file."""
         self.hybrid.save(path)
 
+    @property
+    def warnings(self) -> list[str]:
+        """What the value ranges at the start say about the policies, when they say the worst."""
+        out = []
+        if self.optimistic["upper"] == 0.0:
+            out.append("the task cannot be satisfied from the start: its optimistic value is 0")
+        elif self.pessimistic["lower"] == 0.0:
+            out.append(
+                "the pessimistic value at the start is 0: nature can prevent acceptance, so every policy is "
+                "pessimistically optimal there and the pessimistic policy is arbitrary; intervals this wide "
+                "(e.g. a very small abstraction margin) carry little information for planning"
+            )
+        return out
+
     def to_json(self) -> dict[str, Any]:
         """The JSON summary printed by ``bmdp-mc plan --json``."""
         return {
@@ -198,6 +212,7 @@ class Plan:
             "pessimistic": self.pessimistic,
             "optimistic": self.optimistic,
             "seconds": dict(self.seconds),
+            "warnings": self.warnings,
         }
 
 

@@ -65,6 +65,20 @@ def test_unsatisfiable_spec_has_value_zero(enclosed):
     assert p.optimistic == {"lower": 0.0, "upper": 0.0}
     q = plan(enclosed, "F dock")  # the same abstraction, a reachable region
     assert q.optimistic["upper"] > 0.5
+    # and the plan says so, in its JSON too
+    assert p.warnings == ["the task cannot be satisfied from the start: its optimistic value is 0"]
+    assert p.to_json()["warnings"] == p.warnings
+
+
+def test_zero_pessimistic_value_is_flagged(corridor):
+    """Intervals wide enough that nature can prevent acceptance (the warehouse at margin 0: states
+    right next to the walls) make every policy pessimistically optimal: the plan warns that its
+    pessimistic policy is arbitrary."""
+    wide = build("models/warehouse.json", density=100, jobs=2, margin=0.0)
+    p = plan(wide, "F p9")
+    assert p.pessimistic["lower"] == 0.0 and p.optimistic["upper"] > 0.999
+    assert len(p.warnings) == 1 and "pessimistic policy is arbitrary" in p.warnings[0]
+    assert plan(corridor, "F goal").warnings == []
 
 
 def test_one_abstraction_serves_several_specs(corridor):

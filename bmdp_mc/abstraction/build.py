@@ -26,7 +26,7 @@ from .controllers import TIME_WEIGHT, solve_batch
 from .intervals import FAILURE_LABEL, assemble_imdp
 from .model import Abstraction
 
-__all__ = ["build", "AbstractionError", "DEFAULT_DENSITY", "DEFAULT_DIRECTIONS", "BATCH"]
+__all__ = ["build", "AbstractionError", "DEFAULT_DENSITY", "DEFAULT_DIRECTIONS", "BATCH", "CONSTRUCTION"]
 
 #: Chain nodes per unit area (the paper's sampling density).
 DEFAULT_DENSITY = 750.0
@@ -35,6 +35,9 @@ DEFAULT_DIRECTIONS = 8
 #: Lattice origin in units of h: generic, so that no vertex with simple coordinates is a lattice
 #: point and no lattice arm ends exactly on a triangle corner.
 ORIGIN = (0.3183098861837907, 0.5772156649015329)
+#: Version of the construction (stored in ``options``; bumped when the same options give other
+#: intervals): 1 node extremes, 2 extremes over the states beyond the margin, with the strip.
+CONSTRUCTION = 2
 #: Triangles per batch (one block-diagonal solve); fixed so results do not depend on ``jobs``.
 BATCH = 24
 
@@ -164,6 +167,7 @@ def build(
         triangulation=tri,
         workspace=ws,
         options={
+            "construction": CONSTRUCTION,
             "density": float(density),
             "h": h,
             "origin": [ORIGIN[0] * h, ORIGIN[1] * h],

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 __all__ = ["register", "run", "parse_point"]
 
@@ -53,4 +54,6 @@ def run(args: argparse.Namespace) -> int:
           f"evaluate {s['evaluate']:.4f}, total {s['total']:.4f}")
     if args.output:
         print(f"wrote        {args.output}")
+    for warning in result.warnings:
+        print(f"bmdp-mc plan: warning: {warning}", file=sys.stderr)
     return 0
