@@ -17,31 +17,10 @@ from bmdp_mc.cli import main
 from bmdp_mc.errors import AbstractionFileError
 from bmdp_mc.imdp import SUM_TOLERANCE
 from bmdp_mc.workspace import load_workspace
+from conftest import SMALL
 
 ROOT = Path(__file__).resolve().parents[1]
 WAREHOUSE = ROOT / "models" / "warehouse.json"
-
-SMALL = {
-    "name": "small",
-    "bounds": [0, 0, 4, 3],
-    "obstacles": [[1.5, 1, 2.5, 2]],
-    "regions": {"goal": [3.2, 2.2, 3.8, 2.8]},
-    "start": [0.5, 0.5],
-    "robot": {"sigma": 0.1, "umax": 1.0},
-    "triangles": 60,
-}
-
-
-@pytest.fixture(scope="module")
-def small_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("ws") / "small.json"
-    path.write_text(json.dumps(SMALL))
-    return path
-
-
-@pytest.fixture(scope="module")
-def small(small_file) -> Abstraction:
-    return build(small_file, density=300, jobs=1)
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -14,27 +12,6 @@ from bmdp_mc.abstraction.refine import refined_exits
 from bmdp_mc.abstraction.validate import random_point
 from bmdp_mc.cli import main
 
-SMALL = {
-    "name": "small",
-    "bounds": [0, 0, 4, 3],
-    "obstacles": [[1.5, 1, 2.5, 2]],
-    "regions": {"goal": [3.2, 2.2, 3.8, 2.8]},
-    "start": [0.5, 0.5],
-    "robot": {"sigma": 0.1, "umax": 1.0},
-    "triangles": 60,
-}
-
-
-@pytest.fixture(scope="module")
-def small_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("ws") / "small.json"
-    path.write_text(json.dumps(SMALL))
-    return path
-
-
-@pytest.fixture(scope="module")
-def small(small_file):
-    return build(small_file, density=300, jobs=1)
 
 
 def _strip(a, q, t):
