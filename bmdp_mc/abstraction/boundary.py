@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .chain import (
     LATTICE_VECTORS, _barycentric, direction_table, fitted_rates, lattice_frame, lattice_subset, nearest_in_table,
-    node_table,
+    node_table, to_lattice,
 )
 from .controllers import absorbing_solve
 from .intervals import node_intervals
@@ -56,8 +56,8 @@ MARGIN = 1.0 / 16.0
 class Strip:
     """The action-independent part of a triangle's strip chain.
 
-    ``points`` (m, 2) world coordinates of the strip's nodes, ``dist`` (m,) their distance to the
-    nearest edge, ``edge`` (m,) which edge that is, ``normals`` (3, 2) the edges' inward normals; per node and used lattice vector ``v`` (``vectors``, indices into
+    ``points`` (m, 2) world coordinates of the strip's nodes and ``dist`` (m,) their distance to the
+    nearest edge; per node and used lattice vector ``v`` (``vectors``, indices into
     :data:`~bmdp_mc.abstraction.chain.LATTICE_VECTORS`): ``target[i, v]`` a strip node (< m), an exit
     through edge ``e`` (``m + e``) or inner point ``j`` (``m + 3 + j``), and ``frac[i, v]`` the arm
     length in units of the vector. Inner point ``j`` takes ``weights[j] @ coarse_values[corners[j]]``.
@@ -65,8 +65,6 @@ class Strip:
 
     points: np.ndarray
     dist: np.ndarray
-    edge: np.ndarray
-    normals: np.ndarray
     vectors: np.ndarray
     target: np.ndarray
     frac: np.ndarray
@@ -103,7 +101,7 @@ def boundary_strip(
     hf = h / factor
     rot = lattice_frame(angle)
     org = np.asarray(origin, dtype=float)
-    local = (np.asarray(corners, dtype=float) - org) @ rot / hf
+    local = to_lattice(corners, h=hf, origin=org, angle=angle)
     g, c0 = _barycentric(local)
     vectors = np.unique(direction_table(directions))
 
@@ -141,11 +139,8 @@ def boundary_strip(
         at = np.clip(base + (dx, dy) - lo, 0, shape - 1)
         cells.append(index[at[:, 0], at[:, 1]])
         weights.append((rest[:, 0] if dx else 1 - rest[:, 0]) * (rest[:, 1] if dy else 1 - rest[:, 1]))
-    normal, offset = edge_frames(np.asarray(corners, dtype=float))
-    dist = points @ normal.T - offset
     return Strip(
-        points=points, dist=dist.min(axis=1), edge=np.argmin(dist, axis=1), normals=normal, vectors=vectors,
-        target=target, frac=frac,
+        points=points, dist=edge_distance(corners, points), vectors=vectors, target=target, frac=frac,
         corners=np.stack(cells, axis=1), weights=np.stack(weights, axis=1), h=hf,
     )
 

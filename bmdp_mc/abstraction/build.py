@@ -98,8 +98,9 @@ def build(
     ``density`` is chain nodes per unit area (lattice spacing ``h = density ** -0.5``), ``triangles``
     the target triangle count (default: the workspace's), ``directions`` the number of full-speed
     controls (8 or 16), ``margin`` (in lattice spacings) how far from the edges the start points lie
-    whose exit probabilities the intervals bound (:mod:`.boundary`), ``jobs`` the number of processes (default: all cores). ``progress`` is a
-    callable ``(done, total)`` called after each batch of triangles (True: a bar on stderr).
+    whose exit probabilities the intervals bound (:mod:`.boundary`), ``jobs`` the number of processes
+    (default: all cores). ``progress`` is a callable ``(done, total)`` called after each batch of
+    triangles (True: a bar on stderr).
     """
     started = time.perf_counter()
     ws = workspace if isinstance(workspace, Workspace) else load_workspace(workspace)

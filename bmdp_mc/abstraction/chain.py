@@ -248,7 +248,7 @@ def triangle_chain(
     """
     table = _TABLES[directions]
     rot = lattice_frame(angle)
-    local = (np.asarray(corners, dtype=float) - np.asarray(origin, dtype=float)) @ rot / h  # world -> lattice
+    local = to_lattice(corners, h=h, origin=origin, angle=angle)
     g, c0 = _barycentric(local)
     order = [2, 0, 1]  # side k = edge k, where the barycentric coordinate of corner k + 2 vanishes
     used = np.unique(table)
