@@ -3,12 +3,14 @@ the ``format`` member that names the file kind and its version."""
 
 from __future__ import annotations
 
+import json
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["read_members"]
+__all__ = ["read_members", "typed_meta"]
 
 
 def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception]) -> dict[str, np.ndarray]:
@@ -33,3 +35,14 @@ def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception
     if str(found) != fmt:
         raise error(f"{path}: format {str(found)!r}, this version reads {fmt!r}")
     return members
+
+
+def typed_meta(members: dict[str, np.ndarray], dtypes: dict[str, Any]) -> dict[str, Any]:
+    """Check that every member named in ``dtypes`` is present with its dtype (``KeyError`` /
+    ``TypeError`` naming it otherwise) and return the UTF-8 JSON ``meta`` member, decoded."""
+    for name, dtype in dtypes.items():
+        if name not in members:
+            raise KeyError(f"missing member {name!r}")
+        if members[name].dtype != dtype:
+            raise TypeError(f"member {name!r} has dtype {members[name].dtype}, expected {np.dtype(dtype)}")
+    return json.loads(members["meta"].tobytes().decode("utf-8"))

@@ -35,7 +35,7 @@ import numpy as np
 from .errors import BmdpError, PropertyError
 from .imdp import IMDP
 from .ltl import to_dfa
-from .npzfile import read_members
+from .npzfile import read_members, typed_meta
 from .product import Product, build_product
 from .solvers.ivi import solve_reachability
 
@@ -375,12 +375,7 @@ def load_policy(path: str | Path, abstraction: "Abstraction | None" = None) -> H
 
 
 def _decode_policy(members: dict[str, np.ndarray]) -> HybridPolicy:
-    for name, dtype in _POLICY_ARRAYS.items():
-        if name not in members:
-            raise KeyError(f"missing member {name!r}")
-        if members[name].dtype != dtype:
-            raise TypeError(f"member {name!r} has dtype {members[name].dtype}, expected {np.dtype(dtype)}")
-    meta = json.loads(members["meta"].tobytes().decode("utf-8"))
+    meta = typed_meta(members, _POLICY_ARRAYS)
     n = len(members["model_state"])
     table = members["dfa_table"]
     z = table.shape[0] if table.ndim == 2 else -1

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import AbstractionFileError, BmdpError
 from ..imdp import IMDP
-from ..npzfile import read_members
+from ..npzfile import read_members, typed_meta
 from ..triangulation import Triangulation
 from ..workspace import Workspace
 from .model import Abstraction
@@ -98,12 +98,7 @@ def load(path: str | Path) -> Abstraction:
 
 
 def _decode(members: dict[str, np.ndarray]) -> Abstraction:
-    for name, dtype in _ARRAYS.items():
-        if name not in members:
-            raise KeyError(f"missing member {name!r}")
-        if members[name].dtype != dtype:
-            raise TypeError(f"member {name!r} has dtype {members[name].dtype}, expected {np.dtype(dtype)}")
-    meta = json.loads(members["meta"].tobytes().decode("utf-8"))
+    meta = typed_meta(members, _ARRAYS)
     names = meta["label_names"]
     labels = members["imdp_labels"]
     if labels.shape[0] != len(names):
