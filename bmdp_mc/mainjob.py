@@ -85,11 +85,13 @@ class Context:
 
 def _cache_key(ws: Workspace, options: dict[str, Any]) -> str:
     from .abstraction import FORMAT
-    from .abstraction.boundary import MARGIN
     from .abstraction.build import CONSTRUCTION
+    from .abstraction.entry import DELTA, FACTOR, FIRST, PRUNE, RATIO
 
+    construction = {"version": CONSTRUCTION, "delta": DELTA, "factor": FACTOR, "first": FIRST, "ratio": RATIO,
+                    "prune": PRUNE}
     text = json.dumps(
-        {"workspace": ws.digest(), "options": options, "format": FORMAT, "construction": CONSTRUCTION, "margin": MARGIN},
+        {"workspace": ws.digest(), "options": options, "format": FORMAT, "construction": construction},
         sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .abstraction.start import start_model
 from .errors import BmdpError, PropertyError
 from .imdp import IMDP
 from .ltl import to_dfa
@@ -49,6 +50,7 @@ __all__ = [
     "PolicyFileError",
     "POLICY_FORMAT",
     "POLICIES",
+    "BOUNDED_STEPS",
     "plan",
     "load_policy",
     "evaluate_policy",
@@ -59,6 +61,8 @@ __all__ = [
 
 #: Format identifier and version of policy files.
 POLICY_FORMAT = "bmdp_mc-policy/1"
+#: Step bound of the reported step-bounded lower value (abstract steps: hand-overs between triangles).
+BOUNDED_STEPS = 1000
 #: The two policies a plan holds.
 POLICIES: tuple[str, ...] = ("pessimistic", "optimistic")
 
@@ -72,12 +76,15 @@ class PolicyRange:
     """A memoryless product policy and its value range.
 
     ``choice[s]``: local choice index at product state ``s`` (-1 at absorbing states); ``lower`` and
-    ``upper``: (n_p,) probability of acceptance with nature minimising / maximising.
+    ``upper``: (n_p,) probability of acceptance with nature minimising / maximising; ``bounded``
+    (pessimistic policy of a fresh plan only): the lower bound of acceptance within
+    :data:`BOUNDED_STEPS` abstract steps.
     """
 
     choice: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    bounded: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,6 +185,14 @@ class Plan:
         return self.hybrid.value_range("optimistic")
 
     @property
+    def bounded(self) -> dict[str, float]:
+        """``{"steps", "lower"}``: the pessimistic policy's lower bound on accepting within ``steps``
+        abstract steps (a lower bound of 1 reached only by retrying forever shows here as less)."""
+        r = self.hybrid.policy("pessimistic")
+        value = float(r.bounded[self.hybrid.initial]) if r.bounded is not None else None
+        return {"steps": BOUNDED_STEPS, "lower": value}
+
+    @property
     def policy_seconds(self) -> float:
         """dfa + product + solve: the time to compute the pessimistic and optimistic policies."""
         return self.seconds["dfa"] + self.seconds["product"] + self.seconds["solve"]
@@ -211,6 +226,7 @@ class Plan:
             "product_transitions": int(self.product.imdp.num_transitions),
             "pessimistic": self.pessimistic,
             "optimistic": self.optimistic,
+            "bounded": self.bounded,
             "seconds": dict(self.seconds),
             "warnings": self.warnings,
         }
@@ -247,22 +263,25 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     q0 = int(A.locate(np.array([point]))[0])
     if q0 < 0:
         raise BmdpError(f"start point ({point[0]:g}, {point[1]:g}) lies outside the free space")
-    model = A.imdp if q0 == A.imdp.initial else A.imdp.replace(initial=q0)
+    model = A.imdp if np.allclose(point, A.workspace.start, rtol=0, atol=0) else start_model(A, point)
     product = build_product(model, dfa)
     t2 = time.perf_counter()
 
-    target = product.accepting
-    pess = solve_reachability(product.imdp, target, nature="min", kernels=kernels)
-    opt = solve_reachability(product.imdp, target, nature="max", kernels=kernels)
+    lower_target = product.accepting
+    upper_target = lower_target | (product.model_state == A.unresolved)
+    pess = solve_reachability(product.imdp, lower_target, nature="min", kernels=kernels)
+    opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels)
     pess_policy, opt_policy = pess.policy, opt.policy
     t3 = time.perf_counter()
-    pess_upper = evaluate_policy(product.imdp, pess_policy, target, nature="max", kernels=kernels)
-    opt_lower = evaluate_policy(product.imdp, opt_policy, target, nature="min", kernels=kernels)
+    pess_upper = evaluate_policy(product.imdp, pess_policy, upper_target, nature="max", kernels=kernels)
+    opt_lower = evaluate_policy(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels)
+    bounded = solve_reachability(restrict(product.imdp, pess_policy), lower_target, nature="min",
+                                 steps=BOUNDED_STEPS, kernels=kernels).values
     t4 = time.perf_counter()
 
     absorbing = product.absorbing
     policies = {
-        "pessimistic": PolicyRange(np.where(absorbing, -1, pess_policy), pess.values, pess_upper),
+        "pessimistic": PolicyRange(np.where(absorbing, -1, pess_policy), pess.values, pess_upper, bounded),
         "optimistic": PolicyRange(np.where(absorbing, -1, opt_policy), opt_lower, opt.values),
     }
     letters = letter_valuations(regions, dfa.propositions)

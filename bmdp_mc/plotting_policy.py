@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from .abstraction import Abstraction
     from .planning import HybridPolicy
 
-__all__ = ["plot_policy_arrows", "plot_value_map", "plot_trajectories", "initial_dfa_state"]
+__all__ = ["plot_policy_arrows", "plot_value_map", "plot_trajectories", "initial_dfa_state", "triangle_view"]
 
 
 def initial_dfa_state(policy: "HybridPolicy") -> int:
@@ -25,10 +25,31 @@ def initial_dfa_state(policy: "HybridPolicy") -> int:
     return int(policy.dfa_state[policy.initial])
 
 
-def _slice(abstraction: "Abstraction", policy: "HybridPolicy", values: np.ndarray, z: int | None, fill) -> np.ndarray:
-    """(n_triangles,) values at the product states (q, z); ``fill`` where (q, z) was not built."""
+def triangle_view(abstraction: "Abstraction", policy: "HybridPolicy", values: np.ndarray, z: int | None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per triangle, at DFA state ``z`` (default: the initial product state's): the smallest of
+    ``values`` over its states in the product (NaN where none was built) and the local choice of the
+    policy ``which`` at its state with the largest value (-1 where none)."""
+    A = abstraction
     z = initial_dfa_state(policy) if z is None else z
-    return policy.dense(values, abstraction.num_triangles, fill=fill)[:, z]
+    owner = A.state_triangle.copy()
+    owner[A.start_state] = int(A.locate(np.asarray(policy.start, dtype=float)[None])[0])
+    keep = (policy.dfa_state == z) & (owner[np.minimum(policy.model_state, len(owner) - 1)] >= 0)
+    tri = owner[policy.model_state[keep]]
+    vals = np.asarray(values, dtype=float)[keep]
+    low = np.full(A.num_triangles, np.inf)
+    np.minimum.at(low, tri, vals)
+    order = np.lexsort((vals, tri))  # by triangle, then value: the last of each triangle is its best state
+    last = np.flatnonzero(np.append(tri[order][1:] != tri[order][:-1], True))
+    best = np.full(A.num_triangles, -1, dtype=np.int64)
+    best[tri[order][last]] = np.flatnonzero(keep)[order][last]
+    return np.where(np.isfinite(low), low, np.nan), best
+
+
+def _slice(abstraction: "Abstraction", policy: "HybridPolicy", values: np.ndarray, z: int | None, fill) -> np.ndarray:
+    """(n_triangles,) the smallest value over each triangle's product states at (., z); ``fill`` where none."""
+    low, _ = triangle_view(abstraction, policy, values, z)
+    return np.where(np.isnan(low), fill, low)
 
 
 def plot_policy_arrows(abstraction: "Abstraction", policy: "HybridPolicy", path: str | Path, *,
@@ -36,12 +57,14 @@ def plot_policy_arrows(abstraction: "Abstraction", policy: "HybridPolicy", path:
     """The triangulation with, per triangle, an arrow from its centroid to the midpoint of the edge its
     action aims at, in DFA state ``z`` (default: the initial product state's)."""
     A = abstraction
-    choice = _slice(A, policy, policy.policy(which).choice, z, -1)
+    r = policy.policy(which)
+    _, best = triangle_view(A, policy, r.lower, z)
+    choice = np.where(best >= 0, r.choice[np.maximum(best, 0)], -1)
     fig, ax = workspace_figure(A.workspace, width=7.0)
     draw_triangulation(ax, A.triangulation)
     draw_workspace(ax, A.workspace)
     q = np.flatnonzero(choice >= 0)
-    edge = A.choice_edge[A.imdp.choice_offsets[q] + choice[q]]
+    edge = A.choice_edge[A.triangle_choice_offsets[q] + choice[q]]
     q, edge = q[edge >= 0], edge[edge >= 0]
     corners = A.triangles[q]
     mid = 0.5 * (corners[np.arange(len(q)), edge] + corners[np.arange(len(q)), (edge + 1) % 3])

@@ -56,6 +56,7 @@ __all__ = [
     "Geometry",
     "Outcome",
     "HybridController",
+    "EntryCells",
     "simulate_closed_loop",
     "simulate",
     "wilson",
@@ -301,7 +302,17 @@ def simulate_closed_loop(
             hit = geometry.crossing(xa[moved], xn[moved])
             status[active[moved[hit > 0]]] = hit[hit > 0]
             moved = moved[hit == 0]
-        if moved.size:
+        if hasattr(disc, "advance"):
+            alive = np.flatnonzero(status[active] == _RUNNING)
+            runs_ = active[alive]
+            after = disc.advance(cell[runs_], xn[alive])
+            change = np.flatnonzero(after != cell[runs_])
+            if change.size:
+                r = runs_[change]
+                z[r] = automaton.table[z[r], disc.letters(after[change])]
+                cell[r] = after[change]
+                _judge(automaton, z, status, r)
+        elif moved.size:
             _read_segment(geometry, disc, automaton, xa[moved], xn[moved], old[moved], new[moved], active[moved],
                           cell, z)
             _judge(automaton, z, status, active[moved])
@@ -341,19 +352,62 @@ def _read_segment(geometry, disc, automaton, a, b, old_tri, new_tri, runs, cell,
         prev_tri = np.where(ok, tj, prev_tri)
 
 
+@dataclass(eq=False)
+class EntryCells:
+    """The abstraction's states as discrete states, under its switching rule
+    (:meth:`~bmdp_mc.abstraction.model.Abstraction.handover`): a run's state changes only when another
+    triangle takes over, to the entry state of the point where it does (the nearest entry state of
+    the triangle holding the point after a corner-zone hand-over, which the abstraction leaves
+    unresolved). Lettered by the region of the triangle in charge."""
+
+    abstraction: "Abstraction"
+    start_state: int
+    start_triangle: int
+
+    def __post_init__(self) -> None:
+        self.owner = self.abstraction.state_triangle.copy()
+        self.owner[self.abstraction.start_state] = self.start_triangle
+
+    def cells(self, points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+        """The start state (only asked at the start)."""
+        return np.full(len(points), self.start_state, dtype=np.int64)
+
+    def letters(self, cells: np.ndarray) -> np.ndarray:
+        """Letter index of each state: the region of its triangle."""
+        return self.abstraction.triangulation.region[self.owner[cells]] + 1
+
+    def advance(self, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """The states after a step that ended at ``points``; failures are left to the geometry."""
+        A = self.abstraction
+        nxt, edge, resolved = A.handover(self.owner[cells], points)
+        out = cells.copy()
+        moved = (nxt != self.owner[cells]) & (nxt != A.failure)
+        ok = np.flatnonzero(moved & resolved)
+        if len(ok):
+            out[ok] = A.states_at(nxt[ok], edge[ok], points[ok])
+        for i in np.flatnonzero(moved & ~resolved):
+            if A.actions(int(nxt[i])):
+                out[i] = A.entry_state(int(nxt[i]), points[i])
+        return out
+
+
 class HybridController:
     """The controller of a hybrid policy on an abstraction (see the module docstring).
 
-    ``choice[q, z]`` is the abstraction's global choice index for product state (q, z), -1 where the
-    product has no such state (NaN control) or it is absorbing.
+    ``choice[s, z]`` is the controller index (into the abstraction's per-triangle controller arrays)
+    for product state (s, z), -1 where the product has no such state (NaN control) or it is absorbing.
     """
 
     def __init__(self, abstraction: "Abstraction", policy: "HybridPolicy", which: str = "pessimistic") -> None:
         A = abstraction
         local = policy.policy(which).choice
-        starts = A.imdp.choice_offsets[np.minimum(policy.model_state, A.imdp.num_states - 1)]
-        glob = np.where(local >= 0, starts + local, -1)
-        self.choice = policy.dense(glob, A.num_triangles, fill=-1)
+        self.start_triangle = int(A.locate(np.asarray(policy.start, dtype=float)[None])[0])
+        owner = A.state_triangle.copy()
+        owner[A.start_state] = self.start_triangle
+        tri = owner[np.minimum(policy.model_state, len(owner) - 1)]
+        glob = np.where((local >= 0) & (tri >= 0), A.triangle_choice_offsets[np.maximum(tri, 0)] + local, -1)
+        self.owner = owner
+        self.choice = policy.dense(glob, A.imdp.num_states, fill=-1)
         self.directions = A.directions
         self.node_policy = A.policy
         self.first = A.choice_node_offsets[:-1]
@@ -361,25 +415,22 @@ class HybridController:
         self._lattice_tables(A)
 
     def _lattice_tables(self, A: "Abstraction") -> None:
-        """Per triangle, over its lattice bounding box (one point of margin): nearest node of the triangle.
-
-        The lattice is ``origin + R(angle) h (i, j)`` (build options ``h``, ``angle``, ``origin``)."""
-        h, angle = float(A.options["h"]), float(A.options.get("angle", 0.0))
-        origin = np.asarray(A.options.get("origin", (0.0, 0.0)), dtype=float)
-        c, s = math.cos(angle), math.sin(angle)
+        """Per triangle, over its domain's lattice bounding box (one point of margin): nearest node."""
+        h = float(A.options["h"])
+        origin = np.asarray(A.options["origin"], dtype=float)
         self.origin = origin
-        self.rot = np.array([[c, -s], [s, c]]) / h  # world -> lattice: (x - origin) @ rot
+        self.scale = 1.0 / h  # world -> lattice: (x - origin) / h
         n = A.num_triangles
         lo = np.zeros((n, 2), dtype=np.int64)
         shape = np.zeros((n, 2), dtype=np.int64)
         tables = []
         for q in range(n):
-            corners = (A.triangles[q] - origin) @ self.rot
+            corners = (A.domain(q) - origin) * self.scale
             a = np.floor(corners.min(axis=0)).astype(np.int64) - 1
             b = np.ceil(corners.max(axis=0)).astype(np.int64) + 1
             ii, jj = np.meshgrid(np.arange(a[0], b[0] + 1), np.arange(a[1], b[1] + 1), indexing="ij")
             grid = np.stack([ii.ravel(), jj.ravel()], axis=1).astype(float)
-            tables.append(A.nearest_node(q, origin + (grid * h) @ np.array([[c, -s], [s, c]]).T))
+            tables.append(A.nearest_node(q, origin + grid * h))
             lo[q], shape[q] = a, b - a + 1
         self.lo, self.shape = lo, shape
         self.offset = np.concatenate([[0], np.cumsum(shape[:, 0] * shape[:, 1])])[:-1]
@@ -387,18 +438,18 @@ class HybridController:
 
     def nodes(self, points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
         """Index within its triangle of the node whose control applies at each point."""
-        ij = np.rint((points - self.origin) @ self.rot).astype(np.int64) - self.lo[triangles]
+        ij = np.rint((points - self.origin) * self.scale).astype(np.int64) - self.lo[triangles]
         np.clip(ij, 0, self.shape[triangles] - 1, out=ij)
         return self.table[self.offset[triangles] + ij[:, 0] * self.shape[triangles, 1] + ij[:, 1]]
 
     def __call__(self, points: np.ndarray, cells: np.ndarray, states: np.ndarray, time: float) -> np.ndarray:
-        """Controls (m, 2) of the runs at ``points`` in triangles ``cells`` with DFA states ``states``."""
+        """Controls (m, 2) of the runs at ``points`` in abstract states ``cells`` with DFA states ``states``."""
         choice = self.choice[cells, states]
         out = np.full(points.shape, np.nan)
         ok = choice >= 0
         c = choice[ok]
         has = self.count[c] > 0  # the ``idle`` choice of a triangle without free neighbours: no control
-        local = self.nodes(points[ok], cells[ok])
+        local = self.nodes(points[ok], self.owner[cells[ok]])
         u = np.zeros((len(c), 2))
         u[has] = self.directions[self.node_policy[self.first[c[has]] + local[has]]]
         out[ok] = u
@@ -421,7 +472,8 @@ def simulate(
     hybrid = getattr(policy, "hybrid", policy)
     controller = HybridController(abstraction, hybrid, which)
     geometry = Geometry(abstraction.workspace, abstraction.triangulation)
+    cells = EntryCells(abstraction, abstraction.start_state, controller.start_triangle)
     return simulate_closed_loop(
-        geometry, controller, Automaton.from_policy(hybrid), hybrid.start,
+        geometry, controller, Automaton.from_policy(hybrid), hybrid.start, discretisation=cells,
         runs=runs, seed=seed, dt=dt, max_time=max_time, record=record,
     )

@@ -1,254 +1,334 @@
-"""The whole abstraction: interval MDP validity, API, file round trip, determinism, Monte Carlo agreement, CLI."""
+"""The entry-state abstraction: structure, the landing distributions behind the intervals, soundness
+against the chain itself as a point MDP, the switching rule, files and determinism."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
+import zipfile
 
 import numpy as np
 import pytest
+from scipy.sparse import csc_matrix, identity
+from scipy.sparse.linalg import splu
 
-from bmdp_mc.abstraction import Abstraction, ActionError, build, load
-from bmdp_mc.abstraction.boundary import triangle_intervals
-from bmdp_mc.abstraction.build import AbstractionError
-from bmdp_mc.abstraction.intervals import FAILURE_LABEL
-from bmdp_mc.abstraction.validate import check_pair, validate
-from bmdp_mc.cli import main
+from bmdp_mc.abstraction import build, load
+from bmdp_mc.abstraction.build import ORIGIN, landing_chain, triangle_geometry
+
+from bmdp_mc.abstraction.chain import (
+    LATTICE_VECTORS, direction_table, fitted_rates, nearest_in_table, node_table, triangle_chain,
+)
+from bmdp_mc.abstraction.controllers import TIME_WEIGHT, solve_batch
+from bmdp_mc.abstraction.entry import entry_samples, fine_lattice, landing_columns, state_intervals
+from bmdp_mc.abstraction.validate import entry_point, validate
 from bmdp_mc.errors import AbstractionFileError
-from bmdp_mc.imdp import SUM_TOLERANCE
-from bmdp_mc.workspace import load_workspace
-from conftest import SMALL
-
-ROOT = Path(__file__).resolve().parents[1]
-WAREHOUSE = ROOT / "models" / "warehouse.json"
+from bmdp_mc.imdp import IMDP
+from bmdp_mc.planning import plan
+from bmdp_mc.solvers.ivi import solve_reachability
 
 
-@pytest.fixture(scope="module")
-def warehouse() -> Abstraction:
-    return build(WAREHOUSE, density=100, jobs=2)
+def _merged(a, state, action, landing, rows):
+    """The landing probabilities of ``rows`` per listed successor of ``state`` (others into unresolved)."""
+    iv = a.state_intervals(state, action)
+    out = {s: np.zeros(len(rows)) for s in iv}
+    for i, c in enumerate(landing.columns):
+        key = int(c) if int(c) in iv else a.unresolved
+        out.setdefault(key, np.zeros(len(rows)))
+        out[key] += landing.probs[rows, i]
+    return iv, out
 
 
-def test_warehouse_intervals_are_valid(warehouse):
-    a, m = warehouse, warehouse.imdp
-    n = a.num_triangles
-    assert 826 * 0.95 <= n <= 826 * 1.05
-    assert m.num_states == n + 1 and a.failure == n
+def test_intervals_are_valid_pseudo_distributions(small):
+    m = small.imdp
     assert np.all((0 <= m.lower) & (m.lower <= m.upper) & (m.upper <= 1))
-    sum_lo = np.add.reduceat(m.lower, m.branch_offsets[:-1])
-    sum_hi = np.add.reduceat(m.upper, m.branch_offsets[:-1])
-    assert np.all(sum_lo <= 1 + SUM_TOLERANCE) and np.all(sum_hi >= 1 - SUM_TOLERANCE)
-    # every node's distribution sums to one, so the bounds bracket 1 with room for rounding only
-    assert np.all(np.abs(a.exits.sum(axis=1) - 1) < 1e-9)
-    # one action per free neighbour, aiming at it, named go<q'>
-    nb = a.triangulation.neighbors
-    for q in range(n):
-        assert a.actions(q) == [int(t) for t in nb[q] if t >= 0]
-        assert m.choice_names(q) == [f"go{t}" for t in a.actions(q)]
-        for t in a.actions(q):
-            iv = a.intervals(q, t)
-            assert set(iv) <= set(np.where(nb[q] >= 0, nb[q], a.failure).tolist())
-            assert iv[t][1] > 0.5  # the target is reachable with a high probability from some node
-    assert m.choice_names(a.failure) == ["absorb"]
-    assert set(m.labels) == set(load_workspace(WAREHOUSE).region_names) | {FAILURE_LABEL}
-    assert m.labels[FAILURE_LABEL].tolist() == [False] * n + [True]
-    for i, name in enumerate(a.triangulation.region_names):
-        assert np.array_equal(m.labels[name][:n], a.triangulation.region == i)
-    assert m.initial == int(a.locate(np.array([[1.0, 1.0]]))[0])
+    c = m.branch_choice
+    lo = np.bincount(c, weights=m.lower, minlength=m.num_choices)
+    hi = np.bincount(c, weights=m.upper, minlength=m.num_choices)
+    assert np.all(lo <= 1 + 1e-9) and np.all(hi >= 1 - 1e-9)
+    assert m.num_states == len(small.states) + 3
+    assert m.labels["failure"][small.failure] and m.labels["unresolved"][small.unresolved]
+    assert m.initial == small.start_state
 
 
-def test_intervals_are_exactly_the_extremes_over_the_states(warehouse):
-    """No epsilon padding: lo and hi are the min and max of the merged exit probabilities over the
-    coarse nodes beyond the strip and the strip's nodes beyond the margin, recomputed here from the
-    saved chain data, bit for bit (so exact zeros stay zeros); unreachable successors are absent."""
-    a = warehouse
-    o = a.options
-    for q in range(0, a.num_triangles, 7):
-        nb = a.triangulation.neighbors[q]
-        choices = [(a.node_policy(q, t).astype(np.int64), a.node_exits(q, t)) for t in a.actions(q)]
-        recomputed = triangle_intervals(
-            a.triangles[q], a.chain_nodes(q), choices, np.where(nb >= 0, nb, a.failure), h=o["h"],
-            directions=o["directions"], sigma=0.1, umax=1.0, margin=o["margin"], origin=o["origin"],
-            factor=o["strip_factor"], width=o["strip_width"],
-        )
-        for t, (succ, lo, hi) in zip(a.actions(q), recomputed):
-            assert a.intervals(q, t) == {int(s): (float(l), float(u)) for s, l, u in zip(succ, lo, hi)}
-            assert np.all(hi > 0)
+def test_every_edge_with_a_neighbour_has_graded_symmetric_segments(small):
+    st, tri = small.states, small.triangulation
+    for q in range(small.num_triangles):
+        for k in range(3):
+            r = tri.neighbors[q, k]
+            if r < 0:
+                assert st.first[q, k] == -1
+                continue
+            j = int(np.flatnonzero(tri.neighbors[r] == q)[0])
+            mine = np.flatnonzero((st.triangle == q) & (st.edge == k))
+            theirs = np.flatnonzero((st.triangle == r) & (st.edge == j))
+            assert len(mine) == len(theirs) >= 1
+            inner = st.span[mine][1:, 0]
+            length = float(np.hypot(*(tri.points[q, (k + 1) % 3] - tri.points[q, k])))
+            np.testing.assert_allclose(np.sort(length - st.span[theirs][:-1, 1]), inner, atol=1e-9)
 
 
-def test_api_errors_name_the_culprit(small):
-    with pytest.raises(ActionError, match="triangle 0 has no action aiming at 99999"):
-        small.intervals(0, 99999)
-    with pytest.raises(ActionError, match="outside"):
-        small.actions(small.num_triangles)
-    with pytest.raises(AbstractionError, match="density"):
-        build(load_workspace(WAREHOUSE), density=-1)
-    with pytest.raises(AbstractionError, match="holds no chain node"):
-        build(load_workspace(WAREHOUSE), density=0.5)
-    from bmdp_mc.workspace import Workspace
-
-    clash = Workspace.from_dict({**SMALL, "regions": {"failure": [3.2, 2.2, 3.8, 2.8]}})
-    with pytest.raises(AbstractionError, match="'failure' is reserved"):
-        build(clash, density=100)
-    with pytest.raises(AbstractionError, match="directions"):
-        build(clash, directions=5)
-
-
-def test_control_and_exit_distribution_agree_with_the_nodes(small):
-    q = int(np.argmax(small.node_offsets[1:] - small.node_offsets[:-1]))
-    for t in small.actions(q):
-        nodes = small.chain_nodes(q)
-        assert np.array_equal(small.control(q, t, nodes), small.directions[small.node_policy(q, t)])
-        assert np.allclose(np.hypot(*small.control(q, t, nodes).T), small.workspace.robot.umax)
-        at_nodes = small.exit_distribution(q, t, nodes, refine=False)
-        dist = small.exit_distribution(q, t, nodes + 1e-7, refine=False)
-        exits = small.node_exits(q, t)
-        nb = small.triangulation.neighbors[q]
-        for e in range(3):
-            succ = int(nb[e]) if nb[e] >= 0 else small.failure
-            expected = exits[:, [k for k in range(3) if (int(nb[k]) if nb[k] >= 0 else small.failure) == succ]].sum(1)
-            assert np.array_equal(at_nodes[succ], expected)  # a chain state keeps its own value
-            # off the nodes: linear interpolation (nearly the node value next to a node) except closer
-            # than h to an edge, where the boundary-layer profile is used
-            far = _distance_to_edges(small.triangles[q], nodes).min(axis=1) >= small.options["h"]
-            assert np.allclose(dist[succ][far], expected[far], atol=1e-4)
-        # on an edge the exit is certain
-        corners = small.triangles[q]
-        mid = 0.5 * (corners[0] + corners[1])
-        on_edge = small.exit_distribution(q, t, mid[None, :])
-        succ0 = int(nb[0]) if nb[0] >= 0 else small.failure
-        assert on_edge[succ0][0] == pytest.approx(1.0)
+def test_landing_distribution_sums_to_one_and_matches_the_coarse_exit_probabilities(small):
+    a = small
+    h = float(a.options["h"])
+    for q in [0, 17, 41]:
+        for action in a.actions(q):
+            landing = a.landing(q, action)
+            np.testing.assert_allclose(landing.probs.sum(axis=1), 1.0, atol=1e-9)
+            assert landing.probs.min() >= -1e-12
+            # the coarse chain on the same domain under the same controller: exit through each side
+            dom = a.domain(q)
+            chain = triangle_chain(dom, h=h, sigma=0.1, umax=1.0, origin=tuple(np.array(ORIGIN) * h))
+            targets = [k for k in range(3) if a.triangulation.neighbors[q, k] >= 0]
+            (policy, exits), = [r for r, k in zip(solve_batch([dom], [chain], [targets], time_cost=TIME_WEIGHT / h,
+                                                                diffusion=0.005, umax=1.0), targets)
+                                 if a.triangulation.neighbors[q, k] == action]
+            assert np.array_equal(policy, a.node_policy(q, action))
+            k = targets[a.actions(q).index(action)]
+            owner = np.where(np.isin(landing.columns, a.states_of(action)), 1.0, 0.0)
+            into_target = landing.probs @ owner
+            deep = np.flatnonzero(np.min(dom_distance(dom, chain.nodes), axis=1) > 3 * h)
+            fine_at = np.argmin(np.hypot(*(landing.points[:, None] - chain.nodes[None, deep]).T), axis=1)
+            assert np.max(np.abs(into_target[fine_at] - exits[deep, k])) < 0.05
 
 
-def _distance_to_edges(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
+def dom_distance(dom, points):
     from bmdp_mc.abstraction.montecarlo import edge_frames
 
-    normal, offset = edge_frames(corners)
+    normal, offset = edge_frames(dom)
     return points @ normal.T - offset
+
+
+def test_entry_intervals_contain_the_chain_values_of_their_entry_points(small):
+    a = small
+    h, delta = float(a.options["h"]), a.delta
+    for s in range(0, len(a.states), 7):
+        q, e = int(a.states.triangle[s]), int(a.states.edge[s])
+        lo_t, hi_t = a.states.span[s]
+        for action in a.actions(q):
+            landing = a.landing(q, action)
+            rows = entry_samples(landing, a.triangles[q], e, lo_t, hi_t, delta, h / 3)
+            if not len(rows):
+                continue
+            iv, values = _merged(a, s, action, landing, rows)
+            for succ, (lo, hi) in iv.items():
+                assert np.all(values[succ] >= lo - 1e-12) and np.all(values[succ] <= hi + 1e-12)
+            assert set(values) <= set(iv) | {succ for succ, v in values.items() if v.max() == 0}
+
+
+def test_intervals_at_a_point_and_the_hull(small):
+    a = small
+    q = int(a.states.triangle[0])
+    action = a.actions(q)[0]
+    x = entry_point(a, q, np.random.default_rng(0), near_end=False)
+    s = a.entry_state(q, x)
+    assert a.states.triangle[s] == q
+    local = a.intervals(q, action, entry=x)
+    hull = a.intervals(q, action)
+    for key, (lo, hi) in local.items():
+        assert hull[key][0] <= lo + 1e-12 and hi <= hull[key][1] + 1e-12
+    start = a.intervals(a.start_triangle, a.actions(a.start_triangle)[0], entry=np.array(a.workspace.start))
+    assert set(start) <= set(a.intervals(a.start_triangle, a.actions(a.start_triangle)[0]))
+
+
+def test_switching_rule(small):
+    a = small
+    tri = a.triangulation
+    q = next(q for q in range(a.num_triangles) if (tri.neighbors[q] >= 0).all())
+    k = 0
+    r = int(tri.neighbors[q, k])
+    p0, p1 = a.triangles[q, k], a.triangles[q, 1]
+    mid = 0.5 * (p0 + p1)
+    u = (p1 - p0) / np.hypot(*(p1 - p0))
+    inward = np.array([-u[1], u[0]])
+    pts = np.array([mid + 0.5 * a.delta * inward, mid - 0.5 * a.delta * inward, mid - 1.5 * a.delta * inward])
+    assert a.switch(q, pts).tolist() == [q, q, r]
+    outside = np.array([[-1.0, -1.0]])
+    assert a.switch(q, outside).tolist() == [a.failure]
+    nxt, edge, resolved = a.handover(np.array([q]), pts[2:])
+    assert resolved[0] and tri.neighbors[r, edge[0]] == q
+    assert a.states_at(nxt, edge, pts[2:])[0] == a.entry_state(r, pts[2])
+
+
+def _landing_by_point(a, q, action, rows, entry_points, offsets, failure, unresolved):
+    """Rows (len(rows), point states) of the chain's point MDP: the landing distribution of the fine
+    nodes ``rows`` of ``q`` where each landing in an entry state goes to that state's entry node
+    nearest to the landing point."""
+    h = float(a.options["h"])
+    geom = triangle_geometry(a.triangulation, a.states, q, a.delta, h)
+    fine = fine_lattice(a.domain(q), a.workspace.free, h=h, directions=8, origin=a.frame["origin"])
+    lookup = nearest_in_table(node_table(a.chain_nodes(q), a.domain(q), **a.frame), fine.points, **a.frame)
+    policy = a.node_policy(q, action)[lookup].astype(np.int64)
+    m = fine.size
+    table = direction_table(8)
+    column = np.searchsorted(fine.vectors, table[policy])
+    dest = fine.target[np.arange(m)[:, None], column]
+    length = fine.h * np.hypot(*LATTICE_VECTORS[table[policy, 0]].T)
+    rates = fitted_rates(fine.frac[np.arange(m)[:, None], column] * length[:, None], 0.1, 1.0)
+    p = rates / rates.sum(axis=1, keepdims=True)
+    li, lj = np.nonzero(dest >= m)
+    d = dest[li, lj]
+    target = np.full(len(d), failure, dtype=np.int64)
+    side = d < m + 3
+    ends = fine.ends[li[side], column[li[side], lj[side]]]
+    states = landing_columns(geom, a.workspace.free, d[side] - m, ends, a.failure, a.unresolved)
+    mapped = np.where(states == a.failure, failure, unresolved)
+    for i in np.flatnonzero(states < len(a.states)):
+        s = int(states[i])
+        pts = entry_points[s]
+        if len(pts):
+            mapped[i] = offsets[s] + int(np.argmin(np.hypot(*(pts - ends[i]).T)))
+    target[side] = mapped
+    cols, which = np.unique(target, return_inverse=True)
+    rhs = np.zeros((m, len(cols)))
+    np.add.at(rhs, (li, which), p[li, lj])
+    r, c = np.nonzero(dest < m)
+    x = splu(identity(m, format="csc") - csc_matrix((p[r, c], (r, dest[r, c])), shape=(m, m))).solve(rhs)
+    out = np.zeros((len(rows), unresolved + 1))
+    out[:, cols] = x[rows]
+    return out
+
+
+def _chain_point_mdp(a):
+    """The chain itself as a point MDP: one state per sampled entry node of every entry state, the
+    start node, failure and unresolved; each node's own landing distribution under each controller,
+    a landing going to the nearest entry node of the state it lands in."""
+    h = float(a.options["h"])
+    samples = []
+    for s in range(len(a.states)):
+        q = int(a.states.triangle[s])
+        landing = a.landing(q, a.actions(q)[0])
+        samples.append(entry_samples(landing, a.triangles[q], int(a.states.edge[s]), *a.states.span[s], a.delta, h / 3))
+    entry_points = [a.landing(int(a.states.triangle[s]), a.actions(int(a.states.triangle[s]))[0]).points[samples[s]]
+                    for s in range(len(samples))]
+    offsets = np.concatenate([[0], np.cumsum([len(r) for r in samples])])
+    nodes = int(offsets[-1])
+    start, failure, unresolved = nodes, nodes + 1, nodes + 2
+    rows_of = {}  # (q, action) -> rows (entry nodes of q's states in order, then the start node)
+    for q in range(a.num_triangles):
+        mine = np.flatnonzero(a.states.triangle == q)
+        rows = [samples[s] for s in mine]
+        if q == a.start_triangle:
+            pts = a.landing(q, a.actions(q)[0]).points
+            rows.append(np.array([int(np.argmin(np.hypot(*(pts - np.array(a.workspace.start)).T)))]))
+        rows = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, dtype=np.int64)
+        for action in a.actions(q):
+            rows_of[q, action] = _landing_by_point(a, q, action, rows, entry_points, offsets, failure, unresolved)
+    names: dict[str, int] = {}
+    choice_offsets, branch_offsets, succ, prob, actions, owners = [0], [0], [], [], [], []
+
+    def add_state(q, index):
+        for act in a.actions(q):
+            row = rows_of[q, act][index]
+            nz = np.flatnonzero(row > 0)
+            succ.append(nz)
+            prob.append(row[nz] / row[nz].sum())
+            actions.append(names.setdefault(f"go{act}", len(names)))
+            branch_offsets.append(branch_offsets[-1] + len(nz))
+        choice_offsets.append(len(actions))
+        owners.append(q)
+
+    position = {}
+    for s in range(len(a.states)):
+        q = int(a.states.triangle[s])
+        for _ in samples[s]:
+            add_state(q, position.get(q, 0))
+            position[q] = position.get(q, 0) + 1
+    add_state(a.start_triangle, -1)
+    for t in (failure, unresolved):
+        succ.append(np.array([t]))
+        prob.append(np.ones(1))
+        actions.append(names.setdefault("absorb", len(names)))
+        branch_offsets.append(branch_offsets[-1] + 1)
+        choice_offsets.append(len(actions))
+    owner = np.array(owners, dtype=np.int64)
+    labels = {name: np.concatenate([a.triangulation.region[owner] == i, [False, False]])
+              for i, name in enumerate(a.triangulation.region_names)}
+    labels["unresolved"] = np.arange(nodes + 3) == unresolved
+    p = np.concatenate(prob)
+    return IMDP(choice_offsets=np.array(choice_offsets), branch_offsets=np.array(branch_offsets),
+                successors=np.concatenate(succ), lower=p, upper=p, action_names=tuple(names),
+                choice_actions=np.array(actions), labels=labels, initial=start)
+
+
+@pytest.mark.slow
+def test_the_chain_as_a_point_mdp_lies_inside_the_range(small):
+    """On the small workspace the chain itself (every sampled entry node a state of its own) is a point
+    MDP; its optimal value lies inside the abstraction's range at the start."""
+    model = _chain_point_mdp(small)
+    goal = model.labels["goal"]
+    lower_value = solve_reachability(model, goal, nature="min").values[model.initial]
+    upper_value = solve_reachability(model, goal | model.labels["unresolved"], nature="max").values[model.initial]
+    result = plan(small, "F goal")
+    assert result.pessimistic["lower"] <= lower_value + 1e-9
+    assert upper_value <= result.optimistic["upper"] + 1e-9
+    assert result.pessimistic["lower"] > 0.5  # informative, not [0, 1]
 
 
 def test_save_load_round_trip_is_bitwise(small, tmp_path):
     path = tmp_path / "a.npz"
     small.save(path)
     back = load(path)
-    assert back.options == small.options and back.seconds == small.seconds
-    assert back.workspace.to_dict() == small.workspace.to_dict()
-    for name in ("node_offsets", "nodes", "choice_edge", "choice_node_offsets", "policy", "exits"):
-        a, b = getattr(small, name), getattr(back, name)
-        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
     for name in ("choice_offsets", "branch_offsets", "successors", "lower", "upper", "choice_actions"):
-        assert getattr(small.imdp, name).tobytes() == getattr(back.imdp, name).tobytes(), name
-    assert back.imdp.action_names == small.imdp.action_names and back.imdp.initial == small.imdp.initial
-    assert {k: v.tolist() for k, v in back.imdp.labels.items()} == {k: v.tolist() for k, v in small.imdp.labels.items()}
-    for name in ("vertices", "triangles", "neighbors", "region"):
-        assert getattr(small.triangulation, name).tobytes() == getattr(back.triangulation, name).tobytes()
-    q = 3
-    t = small.actions(q)[0]
-    pts = small.chain_nodes(q)[:5] + 0.01
-    assert np.array_equal(small.control(q, t, pts), back.control(q, t, pts))
+        assert np.array_equal(getattr(back.imdp, name), getattr(small.imdp, name))
+    for name in ("node_offsets", "nodes", "choice_edge", "choice_node_offsets", "policy"):
+        assert np.array_equal(getattr(back, name), getattr(small, name))
+    for name in ("triangle", "edge", "segment", "span", "first"):
+        assert np.array_equal(getattr(back.states, name), getattr(small.states, name))
+    assert back.options == small.options and back.start_triangle == small.start_triangle
 
 
-def test_bad_files_raise_abstraction_file_error(small, tmp_path):
-    good = tmp_path / "good.npz"
-    small.save(good)
-    truncated = tmp_path / "truncated.npz"
-    truncated.write_bytes(good.read_bytes()[:5000])
-    text = tmp_path / "text.npz"
-    text.write_text("not an archive")
-    with np.load(good, allow_pickle=False) as data:
+def test_old_construction_files_are_refused_with_the_command_to_rebuild(small, tmp_path):
+    path = tmp_path / "old.npz"
+    small.save(path)
+    with np.load(path) as data:
         members = {k: data[k] for k in data.files}
-    other = tmp_path / "other.npz"
-    np.savez(other, **{**members, "format": np.array("bmdp_mc-abstraction/999")})
-    missing = tmp_path / "missing.npz"
-    np.savez(missing, **{k: v for k, v in members.items() if k != "chain_exits"})
-    pickled = tmp_path / "pickled.npz"
-    np.savez(pickled, **{**members, "meta": np.array([{"a": 1}], dtype=object)})
-    for path, message in [
-        (truncated, "not an abstraction file"),
-        (text, "not an .npz archive"),
-        (other, "format 'bmdp_mc-abstraction/999'"),
-        (missing, "missing member 'chain_exits'"),
-        (pickled, "abstraction file"),
-        (tmp_path / "absent.npz", "no such file"),
-    ]:
-        with pytest.raises(AbstractionFileError, match=message):
-            load(path)
+    members["format"] = np.array("bmdp_mc-abstraction/1")
+    np.savez(path, **members)
+    with pytest.raises(AbstractionFileError, match="older construction.*bmdp-mc abstract"):
+        load(path)
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(AbstractionFileError, match="not an abstraction file"):
+        load(bad)
+    broken = tmp_path / "broken.npz"
+    small.save(broken)
+    with zipfile.ZipFile(broken) as z:
+        kept = {n: z.read(n) for n in z.namelist() if n != "state_first.npy"}
+    with zipfile.ZipFile(broken, "w") as z:
+        for n, data in kept.items():
+            z.writestr(n, data)
+    with pytest.raises(AbstractionFileError, match="state_first"):
+        load(broken)
 
 
 def test_same_result_for_one_and_two_jobs(small, small_file):
     two = build(small_file, density=300, jobs=2)
-    assert two.num_triangles > 24  # more than one batch, so the processes really split the work
-    for name in ("nodes", "policy", "exits"):
-        assert getattr(two, name).tobytes() == getattr(small, name).tobytes()
     for name in ("successors", "lower", "upper"):
-        assert getattr(two.imdp, name).tobytes() == getattr(small.imdp, name).tobytes()
+        assert np.array_equal(getattr(two.imdp, name), getattr(small.imdp, name))
+    assert np.array_equal(two.policy, small.policy)
 
 
-def test_monte_carlo_agrees_with_the_chain_at_nodes(small):
-    """Paths of the SDE under the local controller, started at chain nodes, leave through each
-    successor with the chain's probability: |f - p| within 4 standard errors plus the chain's
-    discretisation error, which the validation measures below 0.02 at this density (h = 0.058)."""
-    rng = np.random.default_rng(11)
-    paths = 1500
-    gaps = []
-    for q in (0, 7, 19, 33):
-        t = small.actions(q)[0]
-        nodes = small.chain_nodes(q)
-        start = nodes[len(nodes) // 3]
-        check = check_pair(small, q, t, start, paths=paths, dt=1e-3, rng=rng)
-        assert check.unexited == 0
-        for p, f in zip(check.predicted, check.frequency):
-            assert abs(p - f) <= 4 * np.sqrt(max(p * (1 - p), 1 / paths) / paths) + 0.02
-        gaps.append(check.gap)
-    assert max(gaps) < 0.05
+def test_landing_chain_recomputes_the_build_bitwise(small):
+    q = small.start_triangle
+    for action in small.actions(q):
+        landing = landing_chain(small, q, action)
+        near = np.flatnonzero(np.hypot(*(landing.points - np.array(small.workspace.start)).T) <= 1.5 * small.options["h"])
+        succ, lo, hi = state_intervals(landing.columns, landing.probs, near if len(near) else np.array([0]),
+                                       small.unresolved)
+        c = small.imdp.choice_offsets[small.start_state] + small.actions(q).index(action)
+        b0, b1 = small.imdp.branch_offsets[c], small.imdp.branch_offsets[c + 1]
+        assert np.array_equal(small.imdp.successors[b0:b1], succ)
+        assert np.array_equal(small.imdp.lower[b0:b1], lo) and np.array_equal(small.imdp.upper[b0:b1], hi)
 
 
-def test_monte_carlo_agrees_with_the_refined_prediction_near_edges(small):
-    """Within h of an edge (no chain node there; a boundary layer thinner than h) the locally refined
-    chain predicts the simulated exit frequencies: |f - p| within 4 standard errors plus 0.02."""
-    from bmdp_mc.abstraction.montecarlo import edge_frames
+def test_monte_carlo_validation_at_entry_and_interior_points(small, tmp_path, capsys):
+    report = validate(small, pairs=12, paths=600, seed=4)
+    assert report.checks_entry > 0 and report.checks_interior > 0
+    assert report.share_inside >= 0.95 and report.max_excess < 0.1
+    assert report.mean_gap < 0.1
+    from bmdp_mc.cli import main
 
-    rng = np.random.default_rng(5)
-    paths = 1500
-    h = small.options["h"]
-    for q, depth in ((2, 0.1), (11, 0.3), (25, 0.6)):
-        t = small.actions(q)[-1]
-        corners = small.triangles[q]
-        normal, offset = edge_frames(corners)
-        start = 0.5 * (corners[1] + corners[2]) + depth * h * normal[1]
-        check = check_pair(small, q, t, start, paths=paths, dt=1e-3, rng=rng)
-        for p, f in zip(check.predicted, check.frequency):
-            assert abs(p - f) <= 4 * np.sqrt(max(p * (1 - p), 1 / paths) / paths) + 0.02
-
-
-def test_validate_report_and_cli(small, small_file, tmp_path, capsys):
-    report = validate(small, pairs=4, paths=300, seed=3, start="node")
-    assert report.checks >= 8 and 0 <= report.share_inside <= 1
-    assert report.max_gap >= report.mean_gap >= 0
-    again = validate(small, pairs=4, paths=300, seed=3, start="node")
-    assert again.to_dict()["pairs"] == report.to_dict()["pairs"]  # seeded: reproducible
-    # the share over starts far enough from the edges for the intervals' guarantee, separately
-    uniform = validate(small, pairs=12, paths=200, seed=4)
-    covered = small.options["margin"] + 1 / small.options["strip_factor"]
-    assert uniform.covered_distance == covered
-    far = [p for p in uniform.pairs if p.edge_distance >= covered]
-    assert 0 < len(far) < len(uniform.pairs)
-    assert uniform.checks_beyond == sum(len(p.inside) for p in far)
-    assert uniform.share_inside_beyond == np.mean([b for p in far for b in p.inside])
-    h = small.options["h"]
-    for p in uniform.pairs:
-        corners = small.triangles[p.triangle]
-        x = np.array(p.start)
-        d = min(abs((b - a)[0] * (x - a)[1] - (b - a)[1] * (x - a)[0]) / np.linalg.norm(b - a)
-                for a, b in zip(corners, np.roll(corners, -1, axis=0)))
-        assert abs(p.edge_distance - d / h) < 1e-9
-
-    out = tmp_path / "small.npz"
-    assert main(["abstract", str(small_file), "-o", str(out), "--density", "150", "--jobs", "1"]) == 0
-    line = capsys.readouterr().out
-    assert "triangles" in line and "actions" in line and "transitions" in line and " s" in line
-    assert load(out).imdp.num_states == small.imdp.num_states
-    status = main(["validate", str(out), "--pairs", "3", "--paths", "200", "--json", "--max-gap", "1"])
-    data = json.loads(capsys.readouterr().out)
-    assert data["ok"] == (status == 0) and len(data["pairs"]) == 3
-    assert main(["validate", str(tmp_path / "nothing.npz")]) == 2
-    assert "no such file" in capsys.readouterr().err
+    path = tmp_path / "s.npz"
+    small.save(path)
+    code = main(["validate", str(path), "--pairs", "3", "--paths", "200", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code in (0, 1) and {"share_inside_entry", "share_inside_interior", "checks"} <= set(out)

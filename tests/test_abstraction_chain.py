@@ -5,10 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bmdp_mc.abstraction.boundary import MARGIN, triangle_intervals
 from bmdp_mc.abstraction.chain import LATTICE_VECTORS, bernoulli, direction_vectors, triangle_chain
 from bmdp_mc.abstraction.controllers import TIME_WEIGHT, solve_batch
-from bmdp_mc.abstraction.model import boundary_layer_shape
 from bmdp_mc.abstraction.montecarlo import edge_frames, simulate_local_exits
 
 SIGMA, UMAX = 0.1, 1.0
@@ -111,27 +109,11 @@ def test_equilateral_edges_have_the_same_intervals_when_the_grid_turns_with_the_
         order = [edge, (edge + 1) % 3, (edge + 2) % 3]  # target, next edge, previous edge
         return exits[:, order].min(axis=0), exits[:, order].max(axis=0), np.sort(exits[:, edge])
 
-    def abstraction_intervals(angle, edge):
-        """The intervals the abstraction uses (coarse nodes and the strip's finer nodes)."""
-        c, s = np.cos(angle), np.sin(angle)
-        turned = np.array([[c, -s], [s, c]]) @ origin
-        chain, out = controllers(corners, h, angle=angle, origin=turned, targets=(edge,))
-        (succ, lo, hi), = triangle_intervals(
-            corners, chain.nodes, out, np.array([10, 11, 12]), h=h, directions=8, sigma=SIGMA, umax=UMAX,
-            margin=MARGIN, origin=turned, angle=angle,
-        )
-        order = [10 + edge, 10 + (edge + 1) % 3, 10 + (edge + 2) % 3]
-        assert list(succ) == sorted(order)
-        return lo[np.searchsorted(succ, order)], hi[np.searchsorted(succ, order)]
-
     lo0, hi0, hits0 = intervals(0.0, 0)
-    slo0, shi0 = abstraction_intervals(0.0, 0)
     for k in (1, 2):
         lo, hi, hits = intervals(2 * np.pi * k / 3, k)
         assert np.allclose(lo, lo0, atol=1e-9) and np.allclose(hi, hi0, atol=1e-9)
         assert np.allclose(hits, hits0, atol=1e-9)
-        slo, shi = abstraction_intervals(2 * np.pi * k / 3, k)
-        assert np.allclose(slo, slo0, atol=1e-9) and np.allclose(shi, shi0, atol=1e-9)
     # fixed grid: the median node's hit probability is insensitive to where the lattice falls
     medians = [np.median(intervals(0.0, k)[2]) for k in range(3)]
     assert max(medians) - min(medians) < 1e-3
@@ -150,19 +132,6 @@ def test_controller_prefers_progress_when_probabilities_saturate():
         middle = np.delete(dist, edge, axis=1).min(axis=1) > 0.2
         towards = -(dirs[policy[middle]] @ normal[edge])  # speed towards the target edge
         assert np.all(towards > 0.3)
-
-
-def test_boundary_layer_shape_is_exact_for_exponential_and_linear_profiles():
-    h = 0.04
-    d = np.array([0.0, 0.005, 0.02, 0.04])
-    for p in (5.0, 60.0, 300.0):
-        f = np.exp(-p * np.array([0.0, h, 2 * h]))
-        phi = boundary_layer_shape(np.full(4, f[0]), np.full(4, f[1]), np.full(4, f[2]), d, h)
-        assert np.allclose(f[0] + (f[1] - f[0]) * phi, np.exp(-p * d), rtol=1e-9, atol=1e-15)
-    linear = boundary_layer_shape(np.full(4, 1.0), np.full(4, 0.6), np.full(4, 0.2), d, h)
-    assert np.allclose(linear, d / h)
-    flat = boundary_layer_shape(np.full(4, 1.0), np.full(4, 1.0), np.full(4, 1.0), d, h)
-    assert np.allclose(flat, d / h)
 
 
 def test_simulator_matches_the_wall_hitting_probability():

@@ -44,8 +44,9 @@ def test_value_ranges_are_ordered(corridor_plan):
 def test_fixed_policy_evaluation_reproduces_the_optimal_values(corridor_plan):
     """Evaluating the extracted policy with the nature it was optimised against gives the optimal value."""
     p = corridor_plan
-    m, target = p.product.imdp, p.product.accepting
-    for which, nature in (("pessimistic", "min"), ("optimistic", "max")):
+    m, lower = p.product.imdp, p.product.accepting
+    upper = lower | (p.product.model_state == p.abstraction.unresolved)  # unresolved: acceptance for upper bounds
+    for which, nature, target in (("pessimistic", "min", lower), ("optimistic", "max", upper)):
         r = p.hybrid.policy(which)
         choice = np.where(r.choice >= 0, r.choice, 0)
         values = evaluate_policy(m, choice, target, nature=nature)

@@ -57,7 +57,7 @@ def test_batched_controls_match_the_abstraction(corridor, corridor_plan):
     for q in range(corridor.num_triangles):
         pts = rng.dirichlet(np.ones(3), size=40) @ corridor.triangles[q]
         for a in corridor.actions(q):
-            c = corridor.choice(q, a)
+            c = corridor.triangle_choice(q, a)
             mine = ctrl.directions[ctrl.node_policy[ctrl.first[c] + ctrl.nodes(pts, np.full(len(pts), q))]]
             assert np.array_equal(mine, corridor.control(q, a, pts))
 
@@ -66,15 +66,38 @@ def test_policy_controls_follow_the_product_state(corridor, corridor_plan):
     ctrl = HybridController(corridor, corridor_plan.hybrid)
     h = corridor_plan.hybrid
     live = np.flatnonzero(h.policy("pessimistic").choice >= 0)[:30]
-    q, z = h.model_state[live], h.dfa_state[live]
+    s_, z = h.model_state[live], h.dfa_state[live]
+    q = ctrl.owner[s_]
     pts = corridor.triangulation.centroids[q]
-    u = ctrl(pts, q, z, 0.0)
+    u = ctrl(pts, s_, z, 0.0)
     for i, s in enumerate(live):
         target = corridor.actions(int(q[i]))[h.policy("pessimistic").choice[s]]
         assert np.array_equal(u[i], corridor.control(int(q[i]), target, pts[i:i + 1])[0])
-    accepting = np.flatnonzero(h.accepting[h.dfa_state])[:1]
-    assert np.isnan(ctrl(corridor.triangulation.centroids[h.model_state[accepting]], h.model_state[accepting],
-                         h.dfa_state[accepting], 0.0)).all()
+    accepting = np.flatnonzero(h.accepting[h.dfa_state] & (ctrl.owner[np.minimum(h.model_state, len(ctrl.owner) - 1)] >= 0))[:1]
+    cells = h.model_state[accepting]
+    assert np.isnan(ctrl(corridor.triangulation.centroids[ctrl.owner[cells]], cells, h.dfa_state[accepting], 0.0)).all()
+
+
+def test_entry_cells_follow_the_switching_rule(corridor):
+    """A run's state changes only when another triangle takes over, to the entry state of the point."""
+    from bmdp_mc.simulation import EntryCells
+
+    A = corridor
+    cells = EntryCells(A, A.start_state, A.start_triangle)
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        s = int(rng.integers(len(A.states)))
+        q = int(A.states.triangle[s])
+        pts = rng.dirichlet(np.ones(3), size=20) @ A.triangles[q]
+        pts = pts + rng.normal(scale=2 * A.delta, size=pts.shape)
+        after = cells.advance(np.full(len(pts), s), pts)
+        nxt = A.switch(q, pts)
+        for i, p in enumerate(pts):
+            if nxt[i] == q or nxt[i] == A.failure:
+                assert after[i] == s
+            else:
+                assert A.state_triangle[after[i]] == nxt[i]
+                assert after[i] == A.entry_state(int(nxt[i]), p)
 
 
 def test_constant_drive_reaches_the_goal_at_the_right_time():

@@ -1,5 +1,6 @@
-"""Building an :class:`~bmdp_mc.abstraction.model.Abstraction`: triangulate, then compute the local
-controllers of fixed batches of triangles, in parallel processes, and assemble the interval MDP.
+"""Building an :class:`~bmdp_mc.abstraction.model.Abstraction`: triangulate, number the entry states,
+then compute the local controllers and landing intervals of fixed batches of triangles, in parallel
+processes, and assemble the interval MDP (:mod:`.entry` describes the construction).
 
 The batches do not depend on the number of processes, so the result is bitwise the same for any
 ``jobs``.
@@ -18,15 +19,21 @@ import numpy as np
 
 from ..errors import BmdpError
 from ..progress import progress_bar
-from ..triangulation import triangulate
+from ..triangulation import Triangulation, triangulate
 from ..workspace import Workspace, load_workspace
-from .boundary import FACTOR, MARGIN, WIDTH, triangle_intervals
-from .chain import DIRECTION_COUNTS, triangle_chain
+from .chain import DIRECTION_COUNTS, nearest_in_table, node_table, triangle_chain
 from .controllers import TIME_WEIGHT, solve_batch
-from .intervals import FAILURE_LABEL, assemble_imdp
-from .model import Abstraction
+from .entry import (
+    DELTA, FACTOR, FIRST, PRUNE, RATIO, Landing, TriangleGeometry, domain_corners, domain_planes, edge_breaks,
+    entry_samples, fine_lattice, landing_solve, start_samples, state_intervals,
+)
+from .intervals import FAILURE_LABEL, UNRESOLVED_LABEL, assemble_imdp
+from .model import Abstraction, EntryStates
 
-__all__ = ["build", "AbstractionError", "DEFAULT_DENSITY", "DEFAULT_DIRECTIONS", "BATCH", "CONSTRUCTION"]
+__all__ = [
+    "build", "AbstractionError", "DEFAULT_DENSITY", "DEFAULT_DIRECTIONS", "BATCH", "CONSTRUCTION", "ORIGIN",
+    "entry_states", "triangle_geometry", "landing_chain",
+]
 
 #: Chain nodes per unit area (the paper's sampling density).
 DEFAULT_DENSITY = 750.0
@@ -36,8 +43,8 @@ DEFAULT_DIRECTIONS = 8
 #: point and no lattice arm ends exactly on a triangle corner.
 ORIGIN = (0.3183098861837907, 0.5772156649015329)
 #: Version of the construction (stored in ``options``; bumped when the same options give other
-#: intervals): 1 node extremes, 2 extremes over the states beyond the margin, with the strip.
-CONSTRUCTION = 2
+#: intervals): 1 node extremes, 2 extremes beyond a margin, 3 entry states with the switching rule.
+CONSTRUCTION = 3
 #: Triangles per batch (one block-diagonal solve); fixed so results do not depend on ``jobs``.
 BATCH = 24
 
@@ -46,37 +53,122 @@ class AbstractionError(BmdpError, ValueError):
     """Build options that cannot give an abstraction (the message names the culprit)."""
 
 
+def entry_states(tri: Triangulation, h: float) -> EntryStates:
+    """Number the entry states: per triangle, per edge with a free neighbour (local order), per segment."""
+    n = tri.num_triangles
+    pts = tri.points
+    rows = []
+    first = np.full((n, 3), -1, dtype=np.int64)
+    for q in range(n):
+        for k in range(3):
+            if tri.neighbors[q, k] < 0:
+                continue
+            a, b = pts[q, k], pts[q, (k + 1) % 3]
+            breaks = edge_breaks(float(np.hypot(*(b - a))), h)
+            bounds = np.concatenate([[-np.inf], breaks, [np.inf]])
+            first[q, k] = len(rows)
+            rows += [(q, k, s, bounds[s], bounds[s + 1]) for s in range(len(breaks) + 1)]
+    arr = np.array(rows, dtype=float).reshape(-1, 5)
+    return EntryStates(
+        triangle=arr[:, 0].astype(np.int64), edge=arr[:, 1].astype(np.int64), segment=arr[:, 2].astype(np.int64),
+        span=arr[:, 3:5].copy(), first=first,
+    )
+
+
+def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: float, h: float) -> TriangleGeometry:
+    """The :class:`~.entry.TriangleGeometry` of triangle ``q``."""
+    pts, nb = tri.points, tri.neighbors
+    corners = pts[q]
+    breaks, first, planes = [], np.full(3, -1, dtype=np.int64), []
+    for k in range(3):
+        a, b = corners[k], corners[(k + 1) % 3]
+        breaks.append(edge_breaks(float(np.hypot(*(b - a))), h))
+        r = int(nb[q, k])
+        if r < 0:
+            planes.append(None)
+            continue
+        j = int(np.flatnonzero(nb[r] == q)[0])
+        first[k] = states.first[r, j]
+        planes.append(domain_planes(pts[r], nb[r] >= 0, delta))
+    return TriangleGeometry(corners=corners, interior=nb[q] >= 0, breaks=tuple(breaks), first_state=first,
+                            neighbour_planes=tuple(planes))
+
+
 def _solve_triangles(
-    corners: np.ndarray, targets: list[list[int]], successors: np.ndarray, h: float, sigma: float, umax: float,
-    directions: int, margin: float, first: int,
-) -> tuple[list[np.ndarray], list[list[np.ndarray]], list[list[np.ndarray]], list[list[tuple]]]:
-    """Worker: nodes, per-choice policies, exits and intervals for a batch of triangles (``first``
-    numbers them; ``successors`` (k, 3) the successor state across each edge)."""
-    origin = (ORIGIN[0] * h, ORIGIN[1] * h)
-    chains = [triangle_chain(c, h=h, sigma=sigma, umax=umax, directions=directions, origin=origin) for c in corners]
+    geoms: list[TriangleGeometry], states: list[list[tuple[int, float, float]]], free: object, h: float,
+    sigma: float, umax: float, directions: int, delta: float, failure: int, unresolved: int,
+    start: tuple[int, np.ndarray] | None, first: int,
+) -> tuple[list, list, list, list]:
+    """Worker: per triangle of a batch (``first`` numbers them) its coarse nodes, per action the
+    nodes' control directions, per entry state (``states[t]``: (edge, lo, hi)) and action the
+    (successors, lo, hi) intervals, and those of the start state when ``start = (t, point)`` is in it."""
+    origin = np.array(ORIGIN) * h
+    domains = [domain_corners(g.corners, g.interior, delta) for g in geoms]
+    chains = [triangle_chain(d, h=h, sigma=sigma, umax=umax, directions=directions, origin=tuple(origin))
+              for d in domains]
     for i, chain in enumerate(chains):
         if chain.size == 0:
             raise AbstractionError(
                 f"triangle {first + i} holds no chain node at lattice spacing h = {h:.4g}; "
                 "raise the density or use fewer triangles"
             )
-    results = iter(
-        solve_batch(list(corners), chains, targets, time_cost=TIME_WEIGHT * umax / h, diffusion=0.5 * sigma * sigma, umax=umax)
-    )
-    policies, exits, intervals = [], [], []
-    for c, chain, edges, succ in zip(corners, chains, targets, successors):
-        done = [next(results) for _ in edges]
-        policies.append([p.astype(np.int8) for p, _ in done])
-        exits.append([x for _, x in done])
-        intervals.append(
-            triangle_intervals(
-                c, chain.nodes, done, succ, h=h, directions=directions, sigma=sigma, umax=umax, margin=margin,
-                origin=origin,
-            )
-            if edges
-            else []
-        )
-    return [c.nodes for c in chains], policies, exits, intervals
+    targets = [[k for k in range(3) if g.interior[k]] for g in geoms]
+    results = iter(solve_batch(domains, chains, targets, time_cost=TIME_WEIGHT * umax / h,
+                               diffusion=0.5 * sigma * sigma, umax=umax))
+    nodes, policies, intervals, start_rows = [], [], [], None
+    for t, (g, dom, chain, edges) in enumerate(zip(geoms, domains, chains, targets)):
+        done = [next(results)[0].astype(np.int8) for _ in edges]
+        nodes.append(chain.nodes)
+        policies.append(done)
+        if not edges:
+            intervals.append([])
+            continue
+        solved = _landings(dom, chain, g, done, free, h=h, sigma=sigma, umax=umax, directions=directions,
+                           failure=failure, unresolved=unresolved)
+        hf = h / FACTOR
+        rows = [_nonempty(entry_samples(solved[0], g.corners, e, lo, hi, delta, hf), solved[0], g.corners, e, lo, hi,
+                          delta) for e, lo, hi in states[t]]
+        intervals.append([[state_intervals(x.columns, x.probs, r, unresolved) for x in solved] for r in rows])
+        if start is not None and start[0] == t:
+            near = start_samples(solved[0], start[1], 1.5 * h)
+            start_rows = [state_intervals(x.columns, x.probs, near, unresolved) for x in solved]
+    return nodes, policies, intervals, start_rows
+
+
+def _landings(domain: np.ndarray, chain, geom: TriangleGeometry, policies: list[np.ndarray], free: object, *,
+              h: float, sigma: float, umax: float, directions: int, failure: int, unresolved: int) -> list:
+    """The :class:`~.entry.Landing` of each of a triangle's controllers (coarse direction indices)."""
+    frame = {"h": h, "origin": np.array(ORIGIN) * h}
+    fine = fine_lattice(domain, free, directions=directions, **frame)
+    lookup = nearest_in_table(node_table(chain.nodes, domain, **frame), fine.points, **frame)
+    return [landing_solve(fine, geom, free, p[lookup].astype(np.int64), directions=directions, sigma=sigma,
+                          umax=umax, failure=failure, unresolved=unresolved) for p in policies]
+
+
+def landing_chain(abstraction: Abstraction, q: int, action: int) -> Landing:
+    """The :class:`~.entry.Landing` of (``q``, ``action``) of a built abstraction, recomputed as in the build."""
+    A = abstraction
+    h, delta = float(A.options["h"]), A.delta
+    sigma, umax = float(A.workspace.robot.sigma), float(A.workspace.robot.umax)
+    geom = triangle_geometry(A.triangulation, A.states, q, delta, h)
+    dom = domain_corners(geom.corners, geom.interior, delta)
+    chain = triangle_chain(dom, h=h, sigma=sigma, umax=umax, directions=int(A.options["directions"]),
+                           origin=tuple(np.array(ORIGIN) * h))
+    return _landings(dom, chain, geom, [A.node_policy(q, action)], A.workspace.free, h=h, sigma=sigma, umax=umax,
+                     directions=int(A.options["directions"]), failure=A.failure, unresolved=A.unresolved)[0]
+
+
+def _nonempty(rows: np.ndarray, fine: Landing, corners: np.ndarray, edge: int, lo: float, hi: float, delta: float) -> np.ndarray:
+    """``rows``, or (for a segment no fine node lies near) the two fine nodes nearest to the middle
+    of the segment's part of the entry line within the triangle."""
+    if len(rows):
+        return rows
+    a, b = corners[edge], corners[(edge + 1) % 3]
+    length = float(np.hypot(*(b - a)))
+    mid = 0.5 * (max(lo, 0.0) + min(hi, length))
+    normal = np.array([-(b - a)[1], (b - a)[0]]) / length
+    point = a + (b - a) * (mid / length) + delta * normal
+    return np.argsort(np.hypot(*(fine.points - point).T))[:2]
 
 
 def _solve_star(args: tuple) -> tuple:
@@ -89,7 +181,6 @@ def build(
     density: float = DEFAULT_DENSITY,
     triangles: int | None = None,
     directions: int = DEFAULT_DIRECTIONS,
-    margin: float = MARGIN,
     jobs: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
 ) -> Abstraction:
@@ -97,10 +188,8 @@ def build(
 
     ``density`` is chain nodes per unit area (lattice spacing ``h = density ** -0.5``), ``triangles``
     the target triangle count (default: the workspace's), ``directions`` the number of full-speed
-    controls (8 or 16), ``margin`` (in lattice spacings) how far from the edges the start points lie
-    whose exit probabilities the intervals bound (:mod:`.boundary`), ``jobs`` the number of processes
-    (default: all cores). ``progress`` is a callable ``(done, total)`` called after each batch of
-    triangles (True: a bar on stderr).
+    controls (8 or 16), ``jobs`` the number of processes (default: all cores). ``progress`` is a
+    callable ``(done, total)`` called after each batch of triangles (True: a bar on stderr).
     """
     started = time.perf_counter()
     ws = workspace if isinstance(workspace, Workspace) else load_workspace(workspace)
@@ -108,24 +197,33 @@ def build(
         raise AbstractionError(f"density must be a positive number, got {density!r}")
     if directions not in DIRECTION_COUNTS:
         raise AbstractionError(f"directions must be one of {DIRECTION_COUNTS}, got {directions!r}")
-    if not (isinstance(margin, (int, float)) and 0 <= margin < WIDTH):
-        raise AbstractionError(f"margin must be a number in [0, {WIDTH:g}) lattice spacings, got {margin!r}")
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs < 1:
         raise AbstractionError(f"jobs must be at least 1, got {jobs}")
     report = progress_bar("abstract") if progress is True else (progress or None)
+    for name in (FAILURE_LABEL, UNRESOLVED_LABEL):
+        if name in ws.regions:
+            raise AbstractionError(f"region name {name!r} is reserved; rename the region")
 
-    if FAILURE_LABEL in ws.regions:
-        raise AbstractionError(f"region name {FAILURE_LABEL!r} is reserved for the failure state; rename the region")
     tri = triangulate(ws, triangles=triangles)
     n = tri.num_triangles
     h = 1.0 / math.sqrt(float(density))
+    delta = DELTA * h
     sigma, umax = float(ws.robot.sigma), float(ws.robot.umax)
-    targets = [[e for e in range(3) if tri.neighbors[q, e] >= 0] for q in range(n)]
-    successors = np.where(tri.neighbors >= 0, tri.neighbors, n)
+    states = entry_states(tri, h)
+    count = len(states.triangle)
+    failure, unresolved = count + 1, count + 2
+    q0 = int(tri.locate(np.array([ws.start]))[0])
+    if q0 < 0:
+        raise AbstractionError(f"the start point {ws.start} lies in no triangle")
+    geoms = [triangle_geometry(tri, states, q, delta, h) for q in range(n)]
+    per_triangle = [[] for _ in range(n)]
+    for s in range(count):
+        per_triangle[states.triangle[s]].append((int(states.edge[s]), float(states.span[s, 0]), float(states.span[s, 1])))
+    free = ws.free
     tasks = [
-        (tri.points[s: s + BATCH], targets[s: s + BATCH], successors[s: s + BATCH], h, sigma, umax, directions,
-         float(margin), s)
+        (geoms[s: s + BATCH], per_triangle[s: s + BATCH], free, h, sigma, umax, directions, delta, failure,
+         unresolved, (q0 - s, np.asarray(ws.start, dtype=float)) if s <= q0 < s + BATCH else None, s)
         for s in range(0, n, BATCH)
     ]
     outputs = []
@@ -148,21 +246,17 @@ def build(
                 raise
     nodes = [x for out in outputs for x in out[0]]
     policies = [x for out in outputs for x in out[1]]
-    exits = [x for out in outputs for x in out[2]]
-    intervals = [x for out in outputs for x in out[3]]
+    intervals = [x for out in outputs for x in out[2]]
+    start_rows = next(out[3] for out in outputs if out[3] is not None)
 
-    start = tri.locate(np.array([ws.start]))[0]
-    if start < 0:
-        raise AbstractionError(f"the start point {ws.start} lies in no triangle")
-    imdp = assemble_imdp(tri.neighbors, targets, intervals, tri.region, tri.region_names, int(start))
-
-    choice_edge = np.concatenate([np.array(t if t else [-1], dtype=np.int64) for t in targets] + [np.array([-1])])
-    rows = [x for per in exits for x in per]
+    targets = [[k for k in range(3) if tri.neighbors[q, k] >= 0] for q in range(n)]
+    imdp = assemble_imdp(tri, targets, states, intervals, start_rows, q0)
+    choice_edge = np.concatenate([np.array(t if t else [-1], dtype=np.int64) for t in targets])
     sizes = []
     for q in range(n):
         sizes += [len(nodes[q])] * len(targets[q]) if targets[q] else [0]
-    sizes.append(0)  # the failure state's absorb choice
     counts = np.array([len(x) for x in nodes])
+    rows = [x for per in policies for x in per]
     abstraction = Abstraction(
         imdp=imdp,
         triangulation=tri,
@@ -174,19 +268,22 @@ def build(
             "origin": [ORIGIN[0] * h, ORIGIN[1] * h],
             "triangles": n,
             "directions": int(directions),
-            "margin": float(margin),
-            "strip_factor": FACTOR,
-            "strip_width": WIDTH,
+            "delta": DELTA,
+            "factor": FACTOR,
+            "first": FIRST,
+            "ratio": RATIO,
+            "prune": PRUNE,
             "time_weight": TIME_WEIGHT,
             "batch": BATCH,
         },
         seconds=0.0,
+        states=states,
+        start_triangle=q0,
         node_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
         nodes=np.concatenate(nodes),
         choice_edge=choice_edge,
         choice_node_offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
-        policy=np.concatenate([x for per in policies for x in per]) if rows else np.zeros(0, dtype=np.int8),
-        exits=np.concatenate(rows) if rows else np.zeros((0, 3)),
+        policy=np.concatenate(rows) if rows else np.zeros(0, dtype=np.int8),
     )
     object.__setattr__(abstraction, "seconds", time.perf_counter() - started)
     return abstraction

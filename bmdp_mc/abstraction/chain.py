@@ -102,13 +102,15 @@ class TriangleChain:
     ``nodes`` (N, 2) world coordinates; for each node ``i``, direction ``k`` and arm ``j``
     (``+e, -e, +f, -f``): ``dest[i, k, j]`` is a node index (< N) or ``N + edge`` for an exit
     through local edge ``edge`` (joining corners ``edge`` and ``edge + 1``), ``prob[i, k, j]`` the
-    jump probability, ``hold[i, k]`` the mean holding time.
+    jump probability, ``hold[i, k]`` the mean holding time, ``ends[i, k, j]`` (2,) the arm's end
+    point (on the edge for an exit).
     """
 
     nodes: np.ndarray
     dest: np.ndarray
     prob: np.ndarray
     hold: np.ndarray
+    ends: np.ndarray
 
     @property
     def size(self) -> int:
@@ -261,9 +263,11 @@ def triangle_chain(
     rates = fitted_rates(frac[:, column] * length[None, :, None], sigma, umax)
     total = rates.sum(axis=-1)
     world = np.asarray(origin, dtype=float) + (nodes_ij * h) @ rot.T
+    arms = (LATTICE_VECTORS[table] * h) @ rot.T  # (K, 4, 2)
     return TriangleChain(
         nodes=np.ascontiguousarray(world, dtype=float).reshape(-1, 2),
         dest=np.ascontiguousarray(target[:, column]),
         prob=rates / total[..., None],
         hold=1.0 / total,
+        ends=world.reshape(-1, 1, 1, 2) + frac[:, column][..., None] * arms[None],
     )

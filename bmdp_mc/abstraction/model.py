@@ -1,4 +1,5 @@
-"""The :class:`Abstraction`: the interval MDP of a workspace plus the local controllers behind it."""
+"""The :class:`Abstraction`: the interval MDP over entry states of a workspace, the switching rule, and
+the local controllers behind it (:mod:`.entry` describes the construction)."""
 
 from __future__ import annotations
 
@@ -8,29 +9,18 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-from scipy.spatial import Delaunay, cKDTree
+from scipy.interpolate import LinearNDInterpolator
+from scipy.spatial import cKDTree
 
 from ..errors import BmdpError
 from ..imdp import IMDP
 from ..triangulation import Triangulation
 from ..workspace import Workspace
 from .chain import direction_vectors, nearest_in_table, node_table
-from .intervals import merge_exits, successors_of
+from .entry import domain_corners, domain_planes, edge_breaks, segment_of
 from .montecarlo import edge_frames
 
-__all__ = ["Abstraction", "ActionError", "boundary_layer_shape"]
-
-
-def boundary_layer_shape(wall: np.ndarray, one: np.ndarray, two: np.ndarray, d: np.ndarray, h: float) -> np.ndarray:
-    """``phi(d)`` with ``phi(0) = 0``, ``phi(h) = 1`` for values ``wall, one, two`` at distances 0, h, 2h:
-    the exponential ``(1 - r^(d/h)) / (1 - r)`` with the ratio ``r = (two - one) / (one - wall)`` of
-    successive differences when ``0 < r < 1`` (a boundary layer decaying away from the wall; exact for
-    ``exp(-p d)``), else linear ``d / h``."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = (two - one) / (one - wall)
-    ok = np.isfinite(r) & (r > 1e-12) & (r < 1 - 1e-9)
-    rr = np.where(ok, r, 0.5)
-    return np.where(ok, -np.expm1(d / h * np.log(rr)) / (1 - rr), d / h)
+__all__ = ["Abstraction", "ActionError", "EntryStates"]
 
 
 class ActionError(BmdpError, ValueError):
@@ -38,16 +28,33 @@ class ActionError(BmdpError, ValueError):
 
 
 @dataclass(frozen=True, eq=False)
-class Abstraction:
-    """A BMDP abstraction: ``imdp`` (state i = triangle i, state ``failure`` = n absorbing) and the chain
-    data of each choice (nodes of its triangle, control direction and exit distribution per node).
+class EntryStates:
+    """The entry states ``(q, e, s)``, numbered from 0: ``triangle``, local ``edge`` and ``segment``
+    (S,) of each, ``span`` (S, 2) its positions along the edge (distance from corner ``e``; the end
+    segments reach to -inf / inf), and ``first[q, e]`` the number of segment 0 of edge ``e`` of ``q``
+    (-1 for an edge without free neighbour)."""
 
-    ``options`` holds the build options (``density``, ``h``, ``directions``, ``triangles``, ...),
-    ``seconds`` the build wall time. Chain arrays: the nodes of triangle q are
-    ``nodes[node_offsets[q]:node_offsets[q+1]]``; the per-node ``policy`` (direction index) and
-    ``exits`` (probability per local edge) of choice c are rows
-    ``choice_node_offsets[c]:choice_node_offsets[c+1]``; ``choice_edge[c]`` is the local target edge
-    (-1 for the ``idle`` and ``absorb`` choices).
+    triangle: np.ndarray
+    edge: np.ndarray
+    segment: np.ndarray
+    span: np.ndarray
+    first: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.triangle)
+
+
+@dataclass(frozen=True, eq=False)
+class Abstraction:
+    """A BMDP abstraction over entry states.
+
+    ``imdp`` states: the entry states ``0 .. S-1`` (``states``), the start state ``S`` (the
+    workspace's start point, in triangle ``start_triangle``), ``failure`` = S + 1 and ``unresolved``
+    = S + 2 (both absorbing). Every state of triangle ``q`` has ``q``'s actions in the order of
+    :meth:`actions`. ``options`` holds the build options, ``seconds`` the build wall time. Controller
+    data per triangle: the coarse nodes of its domain ``nodes[node_offsets[q]:node_offsets[q+1]]``;
+    per triangle choice ``c`` (``choice_edge[c]`` its local target edge, -1 for ``idle``) the
+    direction index of every node, rows ``choice_node_offsets[c]:choice_node_offsets[c+1]`` of ``policy``.
     """
 
     imdp: IMDP
@@ -55,24 +62,45 @@ class Abstraction:
     workspace: Workspace
     options: dict[str, Any]
     seconds: float
+    states: EntryStates
+    start_triangle: int
     node_offsets: np.ndarray
     nodes: np.ndarray
     choice_edge: np.ndarray
     choice_node_offsets: np.ndarray
     policy: np.ndarray
-    exits: np.ndarray
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     # ------------------------------------------------------------------ structure
     @property
     def num_triangles(self) -> int:
-        """Number of triangles (the failure state not counted)."""
+        """Number of triangles."""
         return self.triangulation.num_triangles
+
+    @property
+    def start_state(self) -> int:
+        """Index of the start state."""
+        return len(self.states)
 
     @property
     def failure(self) -> int:
         """Index of the absorbing failure state."""
-        return self.num_triangles
+        return len(self.states) + 1
+
+    @property
+    def unresolved(self) -> int:
+        """Index of the absorbing unresolved state (lower bounds: failure; upper bounds: acceptance)."""
+        return len(self.states) + 2
+
+    @cached_property
+    def state_triangle(self) -> np.ndarray:
+        """(num states,) triangle in charge of each IMDP state (-1 for failure and unresolved)."""
+        return np.concatenate([self.states.triangle, [self.start_triangle, -1, -1]]).astype(np.int64)
+
+    @property
+    def delta(self) -> float:
+        """The switching depth (world units): how far into a neighbour a robot goes before it takes over."""
+        return float(self.options["delta"]) * float(self.options["h"])
 
     @property
     def triangles(self) -> np.ndarray:
@@ -86,47 +114,168 @@ class Abstraction:
     def actions(self, q: int) -> list[int]:
         """The neighbour triangles ``q`` can aim for (action ``go<q'>``), in edge order; empty when
         ``q`` has no free neighbour (its only choice is ``idle``, failure with probability 1)."""
-        self._check_state(q)
-        c0, c1 = self.imdp.choice_offsets[q], self.imdp.choice_offsets[q + 1]
+        self._check_triangle(q)
         nb = self.triangulation.neighbors[q]
-        return [int(nb[e]) for e in self.choice_edge[c0:c1] if e >= 0]
+        return [int(nb[e]) for e in range(3) if nb[e] >= 0]
 
-    def choice(self, q: int, action: int) -> int:
-        """Index of the IMDP choice of triangle ``q`` aiming at neighbour ``action``."""
+    def triangle_choice(self, q: int, action: int) -> int:
+        """Index into the controller arrays of ``q``'s controller aiming at neighbour ``action``."""
         targets = self.actions(q)
         if action not in targets:
             raise ActionError(f"triangle {q} has no action aiming at {action!r}; its actions aim at {targets}")
-        return int(self.imdp.choice_offsets[q]) + targets.index(action)
+        return int(self.triangle_choice_offsets[q]) + targets.index(action)
 
-    def intervals(self, q: int, action: int) -> dict[int, tuple[float, float]]:
-        """``{successor state: (lo, hi)}`` of the choice of ``q`` aiming at neighbour ``action``."""
-        c = self.choice(q, action)
-        b0, b1 = self.imdp.branch_offsets[c], self.imdp.branch_offsets[c + 1]
+    @cached_property
+    def triangle_choice_offsets(self) -> np.ndarray:
+        """(n + 1,) first controller index of each triangle."""
+        counts = np.maximum((self.triangulation.neighbors >= 0).sum(axis=1), 1)
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    def states_of(self, q: int) -> np.ndarray:
+        """The entry states of triangle ``q`` (state numbers)."""
+        self._check_triangle(q)
+        return np.flatnonzero(self.states.triangle == q)
+
+    def state_intervals(self, state: int, action: int) -> dict[int, tuple[float, float]]:
+        """``{successor state: (lo, hi)}`` of IMDP ``state`` under the action aiming at ``action``."""
+        q = int(self.state_triangle[state])
+        local = self.actions(q).index(action) if action in self.actions(q) else -1
+        if local < 0:
+            raise ActionError(f"triangle {q} has no action aiming at {action!r}; its actions aim at {self.actions(q)}")
+        c = int(self.imdp.choice_offsets[state]) + local
         m = self.imdp
+        b0, b1 = m.branch_offsets[c], m.branch_offsets[c + 1]
         return {int(s): (float(l), float(u)) for s, l, u in zip(m.successors[b0:b1], m.lower[b0:b1], m.upper[b0:b1])}
+
+    def intervals(self, q: int, action: int, *, entry: np.ndarray | None = None) -> dict[int, tuple[float, float]]:
+        """``{successor triangle or failure: (lo, hi)}`` for ``q``'s controller aiming at ``action``.
+
+        With ``entry`` (a point where :meth:`switch` hands a robot to ``q``, about :attr:`delta` inside
+        one of its edges, or the start point): the bounds over the entry state that point belongs
+        to. Without: the hull over all entry states of ``q`` (and the start state, in the start
+        triangle). Successor triangles are the triangles in charge next; ``failure`` and
+        :attr:`unresolved` (a corner-zone hand-over) are themselves.
+        """
+        self.triangle_choice(q, action)
+        if entry is not None:
+            states = [self.entry_state(q, entry)]
+        else:
+            states = list(self.states_of(q)) + ([self.start_state] if q == self.start_triangle else [])
+        out: dict[int, tuple[float, float]] = {}
+        for s in states:
+            per: dict[int, list[float]] = {}
+            for succ, (lo, hi) in self.state_intervals(int(s), action).items():
+                key = int(self.state_triangle[succ]) if succ < self.start_state else succ
+                acc = per.setdefault(key, [0.0, 0.0])
+                acc[0] += lo
+                acc[1] += hi
+            for key, (lo, hi) in per.items():
+                old = out.get(key)
+                hi = min(hi, 1.0)
+                out[key] = (lo, hi) if old is None else (min(old[0], lo), max(old[1], hi))
+            if entry is None and len(states) > 1:
+                for key in out:
+                    if key not in per:
+                        out[key] = (0.0, out[key][1])
+        return dict(sorted(out.items()))
+
+    def entry_state(self, q: int, point: np.ndarray) -> int:
+        """The IMDP state of a robot just handed to ``q`` at ``point``: the start state at the start
+        point, else the entry state of the edge whose entry line is nearest, by position along it."""
+        self._check_triangle(q)
+        x = np.asarray(point, dtype=float).reshape(2)
+        if q == self.start_triangle and np.allclose(x, self.workspace.start, rtol=0, atol=1e-12):
+            return self.start_state
+        normal, offset = edge_frames(self.triangles[q])
+        d = x @ normal.T - offset
+        interior = self.triangulation.neighbors[q] >= 0
+        if not interior.any():
+            raise ActionError(f"triangle {q} has no free neighbour, so no robot enters it")
+        e = int(np.argmin(np.where(interior, np.abs(d - self.delta), np.inf)))
+        return int(self.states_at(np.array([q]), np.array([e]), x[None])[0])
+
+    def states_at(self, triangles: np.ndarray, edges: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(m,) entry state of robots handed to ``triangles`` across their local ``edges`` at ``points``."""
+        out = np.empty(len(triangles), dtype=np.int64)
+        for q, e in set(zip(triangles.tolist(), edges.tolist())):
+            sel = (triangles == q) & (edges == e)
+            a, b = self.triangles[q, e], self.triangles[q, (e + 1) % 3]
+            length = float(np.hypot(*(b - a)))
+            t = (points[sel] - a) @ (b - a) / length
+            out[sel] = self.states.first[q, e] + segment_of(t, edge_breaks(length, float(self.options["h"]),
+                                                                           first=float(self.options["first"]),
+                                                                           ratio=float(self.options["ratio"])))
+        return out
+
+    # ------------------------------------------------------------------ switching rule
+    def domain(self, q: int) -> np.ndarray:
+        """(3, 2) corners of the domain of ``q``: where ``q``'s controller stays in charge."""
+        self._check_triangle(q)
+        return domain_corners(self.triangles[q], self.triangulation.neighbors[q] >= 0, self.delta)
+
+    @cached_property
+    def _planes(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.num_triangles
+        normal, offset = np.empty((n, 3, 2)), np.empty((n, 3))
+        for q in range(n):
+            normal[q], offset[q] = domain_planes(self.triangles[q], self.triangulation.neighbors[q] >= 0, self.delta)
+        return normal, offset
+
+    def switch(self, q: int | np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(m,) triangle in charge next of robots under the controller of ``q`` (one triangle, or one
+        per point) at the (m, 2) ``points``: ``q`` inside its domain, the neighbour across the side
+        left once the robot is in that neighbour's domain, the triangle holding the point otherwise
+        (a corner zone), :attr:`failure` outside the free space."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        qs = np.broadcast_to(np.asarray(q, dtype=np.int64), (len(pts),))
+        return self.handover(qs, pts)[0]
+
+    def handover(self, triangles: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised switching rule: (next triangle or :attr:`failure`, local edge of the next triangle
+        crossed (-1: no hand-over or a corner zone), whether the hand-over is resolved)."""
+        normal, offset = self._planes
+        d = np.einsum("mkd,md->mk", normal[triangles], points) - offset[triangles]
+        side = np.argmin(d, axis=1)
+        stay = d[np.arange(len(points)), side] > 0.0
+        out = triangles.copy()
+        edge = np.full(len(points), -1, dtype=np.int64)
+        resolved = np.ones(len(points), dtype=bool)
+        free = self.workspace.in_free(points[~stay]) if (~stay).any() else np.zeros(0, dtype=bool)
+        moving = np.flatnonzero(~stay)
+        lost = moving[~free]
+        out[lost] = self.failure
+        moving = moving[free]
+        nb = self.triangulation.neighbors[triangles[moving], side[moving]]
+        ok = nb >= 0
+        cand = np.maximum(nb, 0)
+        dn = np.einsum("mkd,md->mk", normal[cand], points[moving]) - offset[cand]
+        inside = ok & (dn.min(axis=1) > 0.0)
+        took = moving[inside]
+        out[took] = nb[inside]
+        back = self.triangulation.neighbors[nb[inside]]
+        edge[took] = np.argmax(back == triangles[took][:, None], axis=1)
+        corner = moving[~inside]
+        if len(corner):
+            located = self.locate(points[corner])
+            out[corner] = np.where(located >= 0, located, self.failure)
+            resolved[corner] = False
+        return out, edge, resolved
 
     # ------------------------------------------------------------------ controllers
     def chain_nodes(self, q: int) -> np.ndarray:
-        """(N, 2) chain nodes of triangle ``q``."""
-        self._check_state(q)
+        """(N, 2) coarse chain nodes of the domain of ``q`` (where its controllers are tabulated)."""
+        self._check_triangle(q)
         return self.nodes[self.node_offsets[q]: self.node_offsets[q + 1]]
 
     def node_policy(self, q: int, action: int) -> np.ndarray:
-        """(N,) control direction index at each chain node of ``q`` for the action."""
-        c = self.choice(q, action)
+        """(N,) control direction index at each coarse node of ``q`` for the action."""
+        c = self.triangle_choice(q, action)
         return self.policy[self.choice_node_offsets[c]: self.choice_node_offsets[c + 1]]
-
-    def node_exits(self, q: int, action: int) -> np.ndarray:
-        """(N, 3) chain probability of leaving ``q`` through each local edge, per node."""
-        c = self.choice(q, action)
-        return self.exits[self.choice_node_offsets[c]: self.choice_node_offsets[c + 1]]
 
     @cached_property
     def directions(self) -> np.ndarray:
         """(K, 2) control vectors (full speed) indexed by the policy's direction indices."""
-        return float(self.workspace.robot.umax) * direction_vectors(
-            int(self.options["directions"]), float(self.options.get("angle", 0.0))
-        )
+        return float(self.workspace.robot.umax) * direction_vectors(int(self.options["directions"]))
 
     def control(self, q: int, action: int, points: np.ndarray) -> np.ndarray:
         """(m, 2) control of the local controller at the (m, 2) points: that of the node of ``q``
@@ -142,150 +291,61 @@ class Abstraction:
         return self._cache[key]
 
     def policy_at(self, q: int, action: int, points: np.ndarray) -> np.ndarray:
-        """(m,) direction index of the local controller at the (m, 2) points: a lookup of the nearest
-        lattice point in a table holding, for each lattice point of the triangle's bounding box, the
-        direction of the nearest node."""
+        """(m,) direction index of the local controller at the (m, 2) points (nearest-lattice-point table)."""
         key = ("table", q, action)
         if key not in self._cache:
             lo, index = self.node_table(q)
             self._cache[key] = (lo, self.node_policy(q, action)[index])
-        return nearest_in_table(self._cache[key], points, **self._frame)
+        return nearest_in_table(self._cache[key], points, **self.frame)
 
     def nearest_node(self, q: int, points: np.ndarray) -> np.ndarray:
-        """(m,) index (within ``q``) of the chain node of ``q`` nearest to each of the (m, 2) points."""
-        return self._tree(q).query(np.asarray(points, dtype=float).reshape(-1, 2))[1]
-
-    @cached_property
-    def _frame(self) -> dict[str, Any]:
-        return {
-            "h": float(self.options["h"]),
-            "origin": np.asarray(self.options.get("origin", (0.0, 0.0)), dtype=float),
-            "angle": float(self.options.get("angle", 0.0)),
-        }
-
-    def node_table(self, q: int) -> tuple[np.ndarray, np.ndarray]:
-        """Lowest lattice index of the bounding box of ``q`` (one lattice point of margin) and, per
-        lattice point of the box, the index of the nearest node of ``q`` (:func:`~.chain.node_table`)."""
-        key = ("lattice", q)
-        if key not in self._cache:
-            self._cache[key] = node_table(self.chain_nodes(q), self.triangles[q], **self._frame)
-        return self._cache[key]
-
-    def exit_distribution(
-        self, q: int, action: int, points: np.ndarray, *, refine: bool = True
-    ) -> dict[int, np.ndarray]:
-        """The chain's probability of leaving ``q`` into each successor, at the (m, 2) points.
-
-        Interpolated from the nodes (:meth:`exit_distribution_coarse`; at a node its own value);
-        with ``refine``, points near the edges (within ``BAND = 2`` lattice spacings, or in a mesh
-        triangle with a corner on an edge, nodes included), where the exit probability has a
-        boundary layer thinner than the lattice and the nodes' own values are least accurate, use
-        a locally refined chain instead (:func:`~bmdp_mc.abstraction.refine.refined_exits`,
-        about 10 ms per point).
-        """
-        from .refine import BAND, refined_exits
-
-        pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        h = float(self.options["h"])
-        exits = self.exit_distribution_coarse(q, action, pts)
-        gap, nearest = self._tree(q).query(pts)
-        at_node = gap <= 1e-9 * h  # a chain state: its own value
-        exits[at_node] = self.node_exits(q, action)[nearest[at_node]]
-        if refine:
-            normal, offset = edge_frames(self.triangles[q])
-            d = (pts @ normal.T - offset).min(axis=1)
-            layer = (d < BAND * h) | self._interpolate(q, action, pts, boundary=True)[1]
-            for i in np.flatnonzero((d > 0) & layer):
-                exits[i] = refined_exits(self, q, action, pts[i])
-        succ, probs = merge_exits(exits, successors_of(self.triangulation.neighbors[q], self.failure))
-        return {int(t): probs[:, i] for i, t in enumerate(succ)}
-
-    def exit_distribution_coarse(self, q: int, action: int, points: np.ndarray) -> np.ndarray:
-        """(m, 3) the chain's probability of leaving ``q`` through each local edge, interpolated.
-
-        At least ``h`` from every edge: piecewise-linear interpolation on a Delaunay mesh of the nodes
-        of ``q`` and points on its edges (exit certain there; corners shared half and half). Within
-        ``h`` of the nearest edge: ``v(0) + (v(h) - v(0)) phi(d)`` along the edge normal, ``v(0)``
-        certain exit through the edge, ``v(h)`` and ``v(2h)`` interpolated and ``phi`` the
-        exponential through the three values (:func:`boundary_layer_shape`). Points outside ``q``
-        count as on its nearest edge.
-        """
-        pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        h = float(self.options["h"])
-        normal, offset = edge_frames(self.triangles[q])
-        dist = pts @ normal.T - offset
-        edge = np.argmin(dist, axis=1)
-        d = np.maximum(dist[np.arange(len(pts)), edge], 0.0)
-        near = d < h
-        exits = self._interpolate(q, action, pts)
-        if near.any():
-            n_k = normal[edge[near]]
-            base = pts[near] - d[near][:, None] * n_k  # foot on the edge
-            one = self._interpolate(q, action, base + h * n_k)
-            two = self._interpolate(q, action, base + 2 * h * n_k)
-            wall = np.eye(3)[edge[near]]
-            k = np.arange(len(base))
-            phi = boundary_layer_shape(wall[k, edge[near]], one[k, edge[near]], two[k, edge[near]], d[near], h)
-            exits[near] = wall + (one - wall) * phi[:, None]
-        return exits
-
-    def _interpolate(self, q: int, action: int, pts: np.ndarray, *, boundary: bool = False):
-        """(m, 3) piecewise-linear interpolation of the per-edge exit probabilities on the mesh of
-        :meth:`_mesh`; points in no mesh triangle take the nearest node's values. With ``boundary``
-        also (m,) whether the point's mesh triangle has a corner on an edge of ``q``."""
-        simplices, inverse, origin, boundary_values = self._mesh(q)
-        nodes = int(self.node_offsets[q + 1] - self.node_offsets[q])
-        values = np.concatenate([self.node_exits(q, action), boundary_values])
-        out = np.empty((len(pts), 3))
-        touches = np.ones(len(pts), dtype=bool)
-        for lo in range(0, len(pts), 256):
-            chunk = pts[lo: lo + 256]
-            b = np.einsum("sij,msj->msi", inverse, chunk[:, None, :] - origin[None])  # (m, M, 2)
-            bary = np.concatenate([b, 1.0 - b.sum(axis=2, keepdims=True)], axis=2)
-            worst = bary.min(axis=2)
-            best = np.argmax(worst, axis=1)
-            w = bary[np.arange(len(chunk)), best]
-            interp = np.einsum("mk,mke->me", w, values[simplices[best]])
-            inside = worst[np.arange(len(chunk)), best] >= -1e-12
-            if not inside.all():
-                interp[~inside] = values[self.nearest_node(q, chunk[~inside])]
-            out[lo: lo + 256] = interp
-            touches[lo: lo + 256] = ~inside | (simplices[best] >= nodes).any(axis=1)
-        return (out, touches) if boundary else out
-
-    def _tree(self, q: int) -> cKDTree:
+        """(m,) index (within ``q``) of the coarse node of ``q`` nearest to each of the (m, 2) points."""
         key = ("tree", q)
         if key not in self._cache:
             self._cache[key] = cKDTree(self.chain_nodes(q))
-        return self._cache[key]
+        return self._cache[key].query(np.asarray(points, dtype=float).reshape(-1, 2))[1]
 
-    def _mesh(self, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Delaunay mesh of the nodes of ``q`` and points on its edges (spacing ``h/2``) and corners:
-        (simplices (M, 3) into nodes-then-boundary points, inverse barycentric transforms (M, 2, 2),
-        first corners (M, 2), exit probabilities (B, 3) of the boundary points)."""
-        key = ("mesh", q)
+    @cached_property
+    def frame(self) -> dict[str, Any]:
+        """The lattice: ``{"h", "origin"}`` (points ``origin + h (i, j)``)."""
+        return {"h": float(self.options["h"]), "origin": np.asarray(self.options["origin"], dtype=float)}
+
+    def node_table(self, q: int) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest lattice index of the bounding box of the domain of ``q`` (one lattice point of
+        margin) and, per lattice point of the box, the index of the nearest node of ``q``."""
+        key = ("lattice", q)
         if key not in self._cache:
-            corners = self.triangles[q]
-            h = float(self.options["h"])
-            points, values = [], []
-            for e in range(3):
-                a, b = corners[e], corners[(e + 1) % 3]
-                count = max(2, int(np.ceil(np.hypot(*(b - a)) / (0.5 * h))))
-                t = np.arange(1, count)[:, None] / count
-                points.append(a + t * (b - a))
-                values.append(np.tile(np.eye(3)[e], (count - 1, 1)))
-            points.append(corners)
-            values.append(0.5 * (np.eye(3) + np.roll(np.eye(3), 1, axis=0)))  # corner k: edges k and k-1
-            allpoints = np.concatenate([self.chain_nodes(q), *points])
-            simplices = Delaunay(allpoints).simplices
-            p = allpoints[simplices]
-            frame = np.stack([p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]], axis=2)  # columns: edges from corner 2
-            keep = np.abs(np.linalg.det(frame)) > 1e-14 * h * h
-            inverse = np.linalg.inv(frame[keep])
-            self._cache[key] = (simplices[keep], inverse, p[keep, 2], np.concatenate(values))
+            self._cache[key] = node_table(self.chain_nodes(q), self.domain(q), **self.frame)
         return self._cache[key]
 
-    def _check_state(self, q: int) -> None:
+    # ------------------------------------------------------------------ the chain's predictions
+    def landing(self, q: int, action: int):
+        """The landing distribution of (``q``, ``action``) (:class:`~.entry.Landing`), recomputed
+        bitwise as in the build."""
+        from .build import landing_chain
+
+        key = ("landing", q, action)
+        if key not in self._cache:
+            self._cache[key] = landing_chain(self, q, action)
+        return self._cache[key]
+
+    def exit_distribution(self, q: int, action: int, points: np.ndarray) -> dict[int, np.ndarray]:
+        """The chain's probability of each successor state (entry states, failure, unresolved) for
+        robots starting at the (m, 2) points under (``q``, ``action``): linear interpolation between
+        the fine nodes (the nearest node's value outside their hull)."""
+        key = ("interpolant", q, action)
+        landing = self.landing(q, action)
+        if key not in self._cache:
+            self._cache[key] = (LinearNDInterpolator(landing.points, landing.probs), cKDTree(landing.points))
+        linear, tree = self._cache[key]
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        values = linear(pts)
+        outside = ~np.isfinite(values).all(axis=1)
+        if outside.any():
+            values[outside] = landing.probs[tree.query(pts[outside])[1]]
+        return {int(c): values[:, i] for i, c in enumerate(landing.columns)}
+
+    def _check_triangle(self, q: int) -> None:
         if not (isinstance(q, (int, np.integer)) and 0 <= q < self.num_triangles):
             raise ActionError(f"triangle index {q!r} outside 0..{self.num_triangles - 1}")
 
@@ -297,9 +357,9 @@ class Abstraction:
         save(self, path)
 
     def summary(self) -> str:
-        """One line: triangles, actions, transitions, build seconds."""
+        """One line: triangles, states, actions, transitions, build seconds."""
         m = self.imdp
         return (
-            f"{self.num_triangles} triangles, {m.num_choices - 1} actions, {m.num_transitions - 1} transitions, "
-            f"{int(self.nodes.shape[0])} chain nodes, built in {self.seconds:.2f} s"
+            f"{self.num_triangles} triangles, {m.num_states} states, {m.num_choices} actions, "
+            f"{m.num_transitions} transitions, {int(self.nodes.shape[0])} chain nodes, built in {self.seconds:.2f} s"
         )

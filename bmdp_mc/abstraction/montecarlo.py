@@ -19,7 +19,7 @@ __all__ = ["LocalExits", "simulate_local_exits", "edge_frames"]
 
 @dataclass(frozen=True)
 class LocalExits:
-    """Per path: the local ``edge`` it left through (-1: still inside after ``max_time``), the exit
+    """Per path: the local ``edge`` it left through (-1: still inside after ``max_time``; 3: blocked), the exit
     ``time`` and the ``point`` (on the step's segment, or the step's end for a bridge crossing)."""
 
     edge: np.ndarray
@@ -45,9 +45,12 @@ def simulate_local_exits(
     dt: float,
     rng: np.random.Generator,
     max_time: float = 100.0,
+    blocked: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> LocalExits:
     """Simulate one path from each of the (m, 2) ``starts`` inside the counter-clockwise triangle
-    ``corners`` under the feedback ``control(points) -> (k, 2)`` until it leaves the triangle."""
+    ``corners`` under the feedback ``control(points) -> (k, 2)`` until it leaves the triangle; with
+    ``blocked`` (points (k, 2) -> (k,) mask), a step ending at a blocked point (an obstacle) ends the
+    path there with ``edge`` 3."""
     normal, offset = edge_frames(np.asarray(corners, dtype=float))
     x = np.array(starts, dtype=float).reshape(-1, 2)
     m = len(x)
@@ -77,11 +80,12 @@ def simulate_local_exits(
         hit = (u < p_cross) & ~left[:, None]
         bridged = hit.any(axis=1)
         bridge_edge = np.argmax(np.where(hit, p_cross, -1.0), axis=1)
-        done = left | bridged
+        stop = blocked(new) if blocked is not None else np.zeros(len(new), dtype=bool)
+        done = left | bridged | stop
         idx = alive[done]
-        edge[idx] = np.where(left[done], crossed[done], bridge_edge[done])
+        edge[idx] = np.where(stop[done], 3, np.where(left[done], crossed[done], bridge_edge[done]))
         when[idx] = step * dt
-        f = np.where(left, frac[np.arange(len(alive)), crossed], 1.0)[done]
+        f = np.where(left & ~stop, frac[np.arange(len(alive)), crossed], 1.0)[done]
         point[idx] = xa[done] + f[:, None] * (new[done] - xa[done])
         x[alive] = new
         alive = alive[~done]

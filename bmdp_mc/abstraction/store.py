@@ -19,12 +19,14 @@ from ..imdp import IMDP
 from ..npzfile import read_members, typed_meta
 from ..triangulation import Triangulation
 from ..workspace import Workspace
-from .model import Abstraction
+from .model import Abstraction, EntryStates
 
 __all__ = ["FORMAT", "save", "load"]
 
 #: Format identifier and version written into every file.
-FORMAT = "bmdp_mc-abstraction/1"
+FORMAT = "bmdp_mc-abstraction/2"
+#: Older format versions, refused with the command that rebuilds them.
+OLD_FORMATS = ("bmdp_mc-abstraction/1",)
 
 _ARRAYS = {
     "imdp_choice_offsets": np.int64,
@@ -43,7 +45,11 @@ _ARRAYS = {
     "chain_choice_edge": np.int64,
     "chain_choice_node_offsets": np.int64,
     "chain_policy": np.int8,
-    "chain_exits": np.float64,
+    "state_triangle": np.int64,
+    "state_edge": np.int64,
+    "state_segment": np.int64,
+    "state_span": np.float64,
+    "state_first": np.int64,
 }
 
 
@@ -59,6 +65,7 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
         "label_names": label_names,
         "initial": m.initial,
         "region_names": list(t.region_names),
+        "start_triangle": a.start_triangle,
     }
     arrays = {
         "imdp_choice_offsets": m.choice_offsets,
@@ -77,7 +84,11 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
         "chain_choice_edge": a.choice_edge,
         "chain_choice_node_offsets": a.choice_node_offsets,
         "chain_policy": a.policy,
-        "chain_exits": a.exits,
+        "state_triangle": a.states.triangle,
+        "state_edge": a.states.edge,
+        "state_segment": a.states.segment,
+        "state_span": a.states.span,
+        "state_first": a.states.first,
     }
     with open(path, "wb") as f:
         np.savez(
@@ -90,7 +101,15 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
 
 def load(path: str | Path) -> Abstraction:
     """Read an abstraction written by :func:`save`, without recomputation."""
-    members = read_members(path, fmt=FORMAT, kind="an abstraction file", error=AbstractionFileError)
+    try:
+        members = read_members(path, fmt=FORMAT, kind="an abstraction file", error=AbstractionFileError)
+    except AbstractionFileError as exc:
+        if any(repr(old) in str(exc) for old in OLD_FORMATS):
+            raise AbstractionFileError(
+                f"{path}: made by an older construction (intervals over triangles, not entry states); "
+                "rebuild it with: bmdp-mc abstract WORKSPACE -o FILE"
+            ) from None
+        raise
     try:
         return _decode(members)
     except (KeyError, ValueError, TypeError, IndexError, BmdpError) as exc:
@@ -124,15 +143,25 @@ def _decode(members: dict[str, np.ndarray]) -> Abstraction:
     n = tri.num_triangles
     node_offsets = members["chain_node_offsets"]
     choice_node_offsets = members["chain_choice_node_offsets"]
-    nodes, exits, policy = members["chain_nodes"], members["chain_exits"], members["chain_policy"]
+    nodes, policy = members["chain_nodes"], members["chain_policy"]
+    states = EntryStates(
+        triangle=members["state_triangle"], edge=members["state_edge"], segment=members["state_segment"],
+        span=members["state_span"], first=members["state_first"],
+    )
+    count = len(states.triangle)
+    controllers = int(np.maximum((tri.neighbors >= 0).sum(axis=1), 1).sum())
     checks = [
-        (imdp.num_states == n + 1, "IMDP states do not match the triangles"),
+        (imdp.num_states == count + 3, "IMDP states do not match the entry states"),
+        (all(a.shape == (count,) for a in (states.edge, states.segment)) and states.span.shape == (count, 2),
+         "entry states"),
+        (states.first.shape == (n, 3) and (count == 0 or (states.triangle.min() >= 0 and states.triangle.max() < n)),
+         "entry state triangles"),
+        (0 <= int(meta["start_triangle"]) < n, "start triangle"),
         (node_offsets.shape == (n + 1,) and node_offsets[-1] == len(nodes), "chain node offsets"),
         (nodes.ndim == 2 and nodes.shape[1] == 2, "chain nodes"),
-        (members["chain_choice_edge"].shape == (imdp.num_choices,), "choice edges"),
-        (choice_node_offsets.shape == (imdp.num_choices + 1,), "choice node offsets"),
-        (len(policy) == len(exits) == choice_node_offsets[-1], "chain policy and exits"),
-        (exits.ndim == 2 and exits.shape[1] == 3, "chain exits"),
+        (members["chain_choice_edge"].shape == (controllers,), "choice edges"),
+        (choice_node_offsets.shape == (controllers + 1,), "choice node offsets"),
+        (len(policy) == choice_node_offsets[-1], "chain policy"),
     ]
     for ok, what in checks:
         if not ok:
@@ -144,10 +173,11 @@ def _decode(members: dict[str, np.ndarray]) -> Abstraction:
         workspace=workspace,
         options=meta["options"],
         seconds=float(meta["seconds"]),
+        states=states,
+        start_triangle=int(meta["start_triangle"]),
         node_offsets=node_offsets,
         nodes=nodes,
         choice_edge=members["chain_choice_edge"],
         choice_node_offsets=choice_node_offsets,
         policy=policy,
-        exits=exits,
     )

@@ -1,22 +1,21 @@
-"""Monte Carlo validation of an abstraction against the continuous SDE.
+"""Monte Carlo validation of an abstraction against the continuous SDE, under the switching rule.
 
-For random (triangle, action) pairs and a random start point per pair (uniform in the triangle, or a
-random chain node), ``paths`` Euler-Maruyama paths run under the local controller until they leave
-the triangle (:mod:`~bmdp_mc.abstraction.montecarlo`). Per successor the simulated frequency ``f`` is
-compared with
+For random (triangle, action) pairs, Euler-Maruyama paths run under the local controller from a start
+point until they leave the triangle's domain or touch an obstacle
+(:mod:`~bmdp_mc.abstraction.montecarlo`); each exit is classified as the abstraction does (the
+neighbour's entry state, failure or unresolved, :func:`~.entry.landing_columns`). Two kinds of start:
 
-* the interval ``[lo, hi]``: inside when within 3 standard errors, ``lo - 3 se <= f <= hi + 3 se``
-  with ``se = sqrt(p (1 - p) / K)`` at the Agresti-Coull estimate ``p = (K f + 2) / (K + 4)``
-  (so that ``f = 0`` or ``1`` does not give a zero error);
-* the chain's own prediction ``exit_distribution`` at the start point: the gap ``|pred - f|``, also in
-  units of the standard error at ``p = pred`` (``max_z``: the sampling noise alone gives about 3.5
-  over a few hundred checks, so the gap goal needs enough paths: 3.5 se <= 0.03 takes ~3500).
+* **entry** points: on the entry line of a random edge with a free neighbour (the switching depth
+  inside it), half of them uniform along the part of the line a robot can land on, half within 0.1
+  of an end of the edge; compared with the intervals of the entry state the point belongs to;
+* **interior** points: uniform in the triangle; compared with the intervals the abstraction gives a
+  start state there (:func:`~.start.point_intervals`).
 
-Each pair records its start's distance to the nearest edge (``edge_distance``, in lattice spacings
-``h``). The intervals bound the exit probabilities of starts at least ``covered_distance`` = margin +
-``h / FACTOR`` from the edges (:mod:`~bmdp_mc.abstraction.boundary`); the report gives the share
-inside for those starts separately (``share_inside_beyond`` over ``checks_beyond``). Closer to an edge
-the exit probability through it tends to 1, so some starts there fall outside any useful interval.
+Per successor the simulated frequency ``f`` is inside when ``lo - 3 se <= f <= hi + 3 se`` with
+``se = sqrt(p (1 - p) / K)`` at the Agresti-Coull estimate ``p = (K f + 2) / (K + 4)``. Successors
+the state's intervals do not list (merged into unresolved by pruning) count as unresolved. The
+chain's own prediction at the start point (``exit_distribution``) gives the gap ``|pred - f|``, also
+in units of the standard error (``max_z``; sampling noise alone gives about 3.5 over a few hundred checks).
 """
 
 from __future__ import annotations
@@ -26,23 +25,26 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .build import triangle_geometry
+from .entry import domain_planes, landing_columns
 from .model import Abstraction
-from .montecarlo import simulate_local_exits
-from .boundary import edge_distance
-from .intervals import merge_exits, successors_of
+from .montecarlo import edge_frames, simulate_local_exits
+from .start import point_intervals
 
-__all__ = ["ValidationReport", "PairCheck", "validate", "START_MODES"]
+__all__ = ["ValidationReport", "PairCheck", "validate", "START_MODES", "entry_point"]
 
-#: Where the start point of a pair is drawn: uniformly in the triangle, or among its chain nodes.
-START_MODES: tuple[str, ...] = ("uniform", "node")
+#: Which start points a validation draws: entry points, interior points, or one of each per pair.
+START_MODES: tuple[str, ...] = ("both", "entry", "interior")
 
 
 @dataclass
 class PairCheck:
-    """One (triangle, action) pair: per successor its interval, prediction and simulated frequency."""
+    """One (triangle, action, start) check: per successor state its interval, prediction and frequency."""
 
     triangle: int
     action: int
+    kind: str
+    state: int | None
     start: list[float]
     successors: list[int]
     lower: list[float]
@@ -51,16 +53,7 @@ class PairCheck:
     frequency: list[float]
     inside: list[bool]
     unexited: int
-    chain: list[float] | None = None
     edge_distance: float | None = None
-
-    @property
-    def chain_gap(self) -> float | None:
-        """For a start at a chain node: largest ``|chain value - frequency|`` (the node's own
-        distribution, without the refinement near edges)."""
-        if self.chain is None:
-            return None
-        return float(np.max(np.abs(np.subtract(self.chain, self.frequency))))
 
     @property
     def gap(self) -> float:
@@ -68,9 +61,15 @@ class PairCheck:
         return float(np.max(np.abs(np.subtract(self.predicted, self.frequency))))
 
 
+def _share(checks: list[PairCheck]) -> tuple[int, float]:
+    inside = [b for p in checks for b in p.inside]
+    return len(inside), (float(np.mean(inside)) if inside else 1.0)
+
+
 @dataclass
 class ValidationReport:
-    """Summary over all pairs: share of successor frequencies inside their intervals, prediction gaps."""
+    """Summary over all checks: share of successor frequencies inside their intervals (all, entry
+    starts, interior starts), prediction gaps."""
 
     pairs: list[PairCheck]
     paths: int
@@ -80,66 +79,45 @@ class ValidationReport:
     seconds: float
     checks: int = field(init=False)
     share_inside: float = field(init=False)
+    checks_entry: int = field(init=False)
+    share_inside_entry: float = field(init=False)
+    checks_interior: int = field(init=False)
+    share_inside_interior: float = field(init=False)
     max_gap: float = field(init=False)
     mean_gap: float = field(init=False)
     max_z: float = field(init=False)
-    max_chain_gap: float | None = field(init=False)
-    mean_chain_gap: float | None = field(init=False)
-    covered_distance: float | None = None
-    checks_beyond: int | None = field(init=False)
-    share_inside_beyond: float | None = field(init=False)
+    max_excess: float = field(init=False)
 
     def __post_init__(self) -> None:
-        inside = [b for p in self.pairs for b in p.inside]
-        self.checks = len(inside)
-        self.share_inside = float(np.mean(inside)) if inside else 1.0
-        if self.covered_distance is None:
-            self.checks_beyond = self.share_inside_beyond = None
-        else:
-            beyond = [b for p in self.pairs if p.edge_distance >= self.covered_distance for b in p.inside]
-            self.checks_beyond = len(beyond)
-            self.share_inside_beyond = float(np.mean(beyond)) if beyond else 1.0
+        self.checks, self.share_inside = _share(self.pairs)
+        self.checks_entry, self.share_inside_entry = _share([p for p in self.pairs if p.kind == "entry"])
+        self.checks_interior, self.share_inside_interior = _share([p for p in self.pairs if p.kind == "interior"])
         gaps = [p.gap for p in self.pairs]
         self.max_gap = float(max(gaps, default=0.0))
         self.mean_gap = float(np.mean(gaps)) if gaps else 0.0
-        # the gaps in units of the simulation's standard error: about 3.5 at most for a perfect
-        # prediction over a few hundred checks; much larger values mean a real disagreement
-        z = [
-            abs(pr - f) / float(_standard_error(np.array(pr), self.paths))
-            for p in self.pairs
-            for pr, f in zip(p.predicted, p.frequency)
-        ]
+        z = [abs(pr - f) / float(_standard_error(np.array(pr), self.paths))
+             for p in self.pairs for pr, f in zip(p.predicted, p.frequency)]
         self.max_z = float(max(z, default=0.0))
-        chain = [p.chain_gap for p in self.pairs if p.chain is not None]
-        self.max_chain_gap = float(max(chain)) if chain else None
-        self.mean_chain_gap = float(np.mean(chain)) if chain else None
+        excess = [max(lo - f, f - hi, 0.0) for p in self.pairs for lo, hi, f in zip(p.lower, p.upper, p.frequency)]
+        self.max_excess = float(max(excess, default=0.0))
 
     def to_dict(self) -> dict:
-        """JSON-ready form (summary and every pair)."""
+        """JSON-ready form (summary and every check)."""
         d = asdict(self)
         for p, dp in zip(self.pairs, d["pairs"]):
             dp["gap"] = p.gap
-            dp["chain_gap"] = p.chain_gap
         return d
 
     def summary(self) -> str:
-        """Two or three lines: interval coverage, prediction gaps (and the nodes' own values' gaps)."""
-        chain = (
-            f"\nchain values at the start nodes: gap max {self.max_chain_gap:.4f}, mean {self.mean_chain_gap:.4f}"
-            if self.max_chain_gap is not None
-            else ""
-        )
-        beyond = (
-            f"; from starts at least {self.covered_distance:.3g} h from the edges: {self.share_inside_beyond:.2%} "
-            f"of {self.checks_beyond}"
-            if self.covered_distance is not None
-            else ""
-        )
+        """Three lines: interval coverage overall and per kind of start, prediction gaps."""
         return (
-            f"{len(self.pairs)} pairs x {self.paths} paths (dt {self.dt:g}, start {self.start}): "
-            f"{self.share_inside:.2%} of {self.checks} successor frequencies inside [lo, hi] +- 3 se{beyond}\n"
+            f"{len(self.pairs)} checks x {self.paths} paths (dt {self.dt:g}, start {self.start}): "
+            f"{self.share_inside:.2%} of {self.checks} successor frequencies inside [lo, hi] +- 3 se "
+            f"(largest excess {self.max_excess:.4f})\n"
+            f"entry starts: {self.share_inside_entry:.2%} of {self.checks_entry}; "
+            f"interior starts: {self.share_inside_interior:.2%} of {self.checks_interior}\n"
             f"prediction gap |exit_distribution - frequency|: max {self.max_gap:.4f}, mean {self.mean_gap:.4f} "
-            f"(largest gap / standard error {self.max_z:.2f})" + chain
+            f"(largest gap / standard error {self.max_z:.2f})"
         )
 
 
@@ -148,50 +126,63 @@ def _standard_error(freq: np.ndarray, paths: int) -> np.ndarray:
     return np.sqrt(p * (1.0 - p) / paths)
 
 
+def simulate_successors(a: Abstraction, q: int, action: int, start: np.ndarray, *, paths: int, dt: float,
+                        rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """Successor state reached by each of ``paths`` simulated paths from ``start`` under (``q``,
+    ``action``), and the number of paths still inside after the time cap (left out)."""
+    h, delta = float(a.options["h"]), a.delta
+    geom = triangle_geometry(a.triangulation, a.states, q, delta, h)
+    domain = a.domain(q)
+    free = a.workspace.free
+    sample = simulate_local_exits(
+        domain, lambda x: a.control(q, action, x), np.repeat(start[None, :], paths, axis=0),
+        sigma=float(a.workspace.robot.sigma), dt=dt, rng=rng, blocked=lambda x: ~a.workspace.in_free(x),
+    )
+    done = sample.edge >= 0
+    side, point = sample.edge[done], sample.point[done]
+    normal, offset = domain_planes(geom.corners, geom.interior, delta)
+    at_side = side < 3
+    k = side[at_side]
+    d = np.einsum("md,md->m", point[at_side], normal[k]) - offset[k]
+    point[at_side] -= d[:, None] * normal[k]  # a bridge crossing ends inside: its foot on the side
+    succ = np.full(len(side), a.failure, dtype=np.int64)
+    succ[at_side] = landing_columns(geom, free, k, point[at_side], a.failure, a.unresolved)
+    return succ, int(np.count_nonzero(~done))
+
+
 def check_pair(
-    abstraction: Abstraction, q: int, action: int, start: np.ndarray, *, paths: int, dt: float, rng: np.random.Generator
+    abstraction: Abstraction, q: int, action: int, start: np.ndarray, *, kind: str, paths: int, dt: float,
+    rng: np.random.Generator,
 ) -> PairCheck:
     """Simulate ``paths`` paths of the pair from ``start`` and compare them with the abstraction."""
     a = abstraction
-    sample = simulate_local_exits(
-        a.triangles[q],
-        lambda x: a.control(q, action, x),
-        np.repeat(start[None, :], paths, axis=0),
-        sigma=float(a.workspace.robot.sigma),
-        dt=dt,
-        rng=rng,
-    )
-    edge_succ = successors_of(a.triangulation.neighbors[q], a.failure)
-    reached = edge_succ[sample.edge[sample.edge >= 0]]
-    intervals = a.intervals(q, action)
-    predicted = a.exit_distribution(q, action, start[None, :])
-    succ = sorted(set(intervals) | set(predicted) | set(int(s) for s in reached))
-    freq = np.array([np.count_nonzero(reached == s) / paths for s in succ])
+    reached, unexited = simulate_successors(a, q, action, start, paths=paths, dt=dt, rng=rng)
+    if kind == "entry":
+        state = a.entry_state(q, start)
+        intervals = a.state_intervals(state, action)
+    else:
+        state = None
+        intervals = point_intervals(a, q, action, start)
+    predicted = {s: float(v[0]) for s, v in a.exit_distribution(q, action, start[None, :]).items()}
+    if a.unresolved in intervals:  # successors merged into unresolved by pruning
+        reached = np.where(np.isin(reached, list(intervals)), reached, a.unresolved)
+        merged = sum(v for s, v in predicted.items() if s not in intervals)
+        predicted = {s: v for s, v in predicted.items() if s in intervals}
+        predicted[a.unresolved] = predicted.get(a.unresolved, 0.0) + merged
+    total = max(len(reached), 1)
+    succ = sorted(set(intervals) | {s for s, v in predicted.items() if v > 0} | set(int(s) for s in reached))
+    freq = np.array([np.count_nonzero(reached == s) / total for s in succ])
     lo = np.array([intervals.get(s, (0.0, 0.0))[0] for s in succ])
     hi = np.array([intervals.get(s, (0.0, 0.0))[1] for s in succ])
-    pred = np.array([float(predicted.get(s, np.zeros(1))[0]) for s in succ])
-    chain = None
-    gap, nearest = a._tree(q).query(start)
-    if gap <= 1e-9 * float(a.options["h"]):
-        node = a.node_exits(q, action)[nearest][None, :]
-        own = merge_exits(node, edge_succ)
-        chain = [float(own[1][0, list(own[0]).index(s)]) if s in own[0] else 0.0 for s in succ]
-    se = _standard_error(freq, paths)
+    pred = np.array([predicted.get(s, 0.0) for s in succ])
+    se = _standard_error(freq, total)
     inside = (freq >= lo - 3 * se) & (freq <= hi + 3 * se)
-    distance = float(edge_distance(a.triangles[q], start[None, :])[0]) / float(a.options["h"])
+    normal, offset = edge_frames(a.triangles[q])
+    distance = float((start @ normal.T - offset).min())
     return PairCheck(
-        triangle=int(q),
-        action=int(action),
-        start=[float(v) for v in start],
-        successors=[int(s) for s in succ],
-        lower=lo.tolist(),
-        upper=hi.tolist(),
-        predicted=pred.tolist(),
-        frequency=freq.tolist(),
-        inside=inside.tolist(),
-        unexited=int(np.count_nonzero(sample.edge < 0)),
-        chain=chain,
-        edge_distance=distance,
+        triangle=int(q), action=int(action), kind=kind, state=state, start=[float(v) for v in start],
+        successors=[int(s) for s in succ], lower=lo.tolist(), upper=hi.tolist(), predicted=pred.tolist(),
+        frequency=freq.tolist(), inside=inside.tolist(), unexited=unexited, edge_distance=distance,
     )
 
 
@@ -202,6 +193,32 @@ def random_point(corners: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return (1 - s) * corners[0] + s * (1 - r2) * corners[1] + s * r2 * corners[2]
 
 
+def entry_point(a: Abstraction, q: int, rng: np.random.Generator, *, near_end: bool) -> np.ndarray:
+    """A random point of an entry line of ``q`` where a robot can be handed to ``q``: on the line
+    :attr:`~.model.Abstraction.delta` inside a random edge with a free neighbour, inside the domains
+    of ``q`` and of that neighbour and in the free space; ``near_end``: within 0.1 of an end of the edge."""
+    nb = a.triangulation.neighbors[q]
+    edges = [k for k in range(3) if nb[k] >= 0]
+    normal, offset = a._planes
+    for _ in range(1000):
+        k = edges[int(rng.integers(len(edges)))]
+        p0, p1 = a.triangles[q, k], a.triangles[q, (k + 1) % 3]
+        length = float(np.hypot(*(p1 - p0)))
+        u = (p1 - p0) / length
+        inward = np.array([-u[1], u[0]])
+        if near_end:
+            t = float(rng.uniform(-0.05, 0.1))
+            t = t if rng.random() < 0.5 else length - t
+        else:
+            t = float(rng.uniform(-2 * a.delta, length + 2 * a.delta))
+        x = p0 + t * u + a.delta * inward
+        r = int(nb[k])
+        inside = all(float(x @ normal[s][j] - offset[s][j]) > -1e-9 for s in (q, r) for j in range(3))
+        if inside and bool(a.workspace.in_free(x[None])[0]):
+            return x
+    raise ValueError(f"no entry point found for triangle {q}")
+
+
 def validate(
     abstraction: Abstraction,
     *,
@@ -209,9 +226,10 @@ def validate(
     paths: int = 2000,
     seed: int = 0,
     dt: float = 1e-3,
-    start: str = "uniform",
+    start: str = "both",
 ) -> ValidationReport:
-    """Check ``pairs`` random (triangle, action) pairs with ``paths`` simulated paths each."""
+    """Check ``pairs`` random (triangle, action) pairs with ``paths`` simulated paths per start point
+    (one entry and one interior start per pair for ``start="both"``)."""
     if start not in START_MODES:
         raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
     started = time.perf_counter()
@@ -219,19 +237,15 @@ def validate(
     rng = np.random.default_rng(seed)
     with_actions = [q for q in range(a.num_triangles) if a.actions(q)]
     checks = []
-    for _ in range(pairs):
+    for i in range(pairs):
         q = int(rng.choice(with_actions))
         acts = a.actions(q)
         action = acts[int(rng.integers(len(acts)))]
-        if start == "uniform":
+        if start in ("both", "entry"):
+            point = entry_point(a, q, rng, near_end=bool(i % 2))
+            checks.append(check_pair(a, q, action, point, kind="entry", paths=paths, dt=dt, rng=rng))
+        if start in ("both", "interior"):
             point = random_point(a.triangles[q], rng)
-        else:
-            nodes = a.chain_nodes(q)
-            point = nodes[int(rng.integers(len(nodes)))]
-        checks.append(check_pair(a, q, action, point, paths=paths, dt=dt, rng=rng))
-    margin = a.options.get("margin")
-    covered = None if margin is None else float(margin) + 1.0 / float(a.options["strip_factor"])
-    return ValidationReport(
-        pairs=checks, paths=paths, dt=dt, seed=seed, start=start, seconds=time.perf_counter() - started,
-        covered_distance=covered,
-    )
+            checks.append(check_pair(a, q, action, point, kind="interior", paths=paths, dt=dt, rng=rng))
+    return ValidationReport(pairs=checks, paths=paths, dt=dt, seed=seed, start=start,
+                            seconds=time.perf_counter() - started)

@@ -1,4 +1,4 @@
-"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--margin M] [--jobs J]``: build and
+"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--jobs J]``: build and
 save the BMDP abstraction of a workspace."""
 
 from __future__ import annotations
@@ -8,7 +8,6 @@ import sys
 
 from ..abstraction import build
 from ..abstraction.build import DEFAULT_DENSITY, DEFAULT_DIRECTIONS
-from ..abstraction.boundary import MARGIN
 from ..abstraction.chain import DIRECTION_COUNTS
 
 __all__ = ["register", "run"]
@@ -20,7 +19,8 @@ def register(subparsers) -> None:
         "abstract",
         help="build the BMDP abstraction of a workspace and save it",
         description="Triangulate a workspace, compute a local controller per triangle edge on a locally "
-        "consistent Markov chain, and save the interval MDP with the controllers to one file.",
+        "consistent Markov chain, and save the interval MDP over entry states (where the robot entered "
+        "each triangle) with the controllers to one file.",
     )
     p.add_argument("workspace", metavar="WORKSPACE", help="workspace JSON file")
     p.add_argument("-o", "--output", metavar="FILE", required=True, help="abstraction file to write (.npz)")
@@ -30,9 +30,6 @@ def register(subparsers) -> None:
                    help="target number of triangles (default: the workspace's, else 826)")
     p.add_argument("--directions", type=int, choices=DIRECTION_COUNTS, default=DEFAULT_DIRECTIONS,
                    help=f"full-speed control directions (default {DEFAULT_DIRECTIONS})")
-    p.add_argument("--margin", type=float, default=MARGIN, metavar="M",
-                   help="the intervals bound the exit probabilities of start points at least M lattice spacings "
-                   f"from the triangle's edges; smaller M: wider intervals (default {MARGIN:g})")
     p.add_argument("--jobs", type=int, default=None, metavar="J", help="worker processes (default: all cores)")
     p.set_defaults(run=run)
 
@@ -44,7 +41,6 @@ def run(args: argparse.Namespace) -> int:
         density=args.density,
         triangles=args.triangles,
         directions=args.directions,
-        margin=args.margin,
         jobs=args.jobs,
         progress=sys.stderr.isatty(),
     )

@@ -50,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     for name in ("pessimistic", "optimistic"):
         r = getattr(result, name)
         print(f"{name:<12} [{r['lower']:.6g}, {r['upper']:.6g}]  (this policy, nature minimising / maximising)")
+    b = result.bounded
+    print(f"bounded      pessimistic lower within {b['steps']} abstract steps: {b['lower']:.6g}")
     print(f"seconds      dfa {s['dfa']:.4f}, product {s['product']:.4f}, solve {s['solve']:.4f}, "
           f"evaluate {s['evaluate']:.4f}, total {s['total']:.4f}")
     if args.output:

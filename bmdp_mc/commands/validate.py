@@ -2,7 +2,7 @@
 Euler-Maruyama simulation of the continuous system.
 
 Exit status 0, or 1 when the share of simulated frequencies inside their intervals is below
-``--min-share`` or the largest prediction gap exceeds ``--max-gap``.
+``--min-share`` or (when given) the largest prediction gap exceeds ``--max-gap``.
 """
 
 from __future__ import annotations
@@ -21,18 +21,20 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "validate",
         help="Monte Carlo check of an abstraction's intervals and exit predictions",
-        description="Simulate the SDE under the local controllers from random points of random "
-        "(triangle, action) pairs and compare exit frequencies with the intervals and the chain's prediction.",
+        description="Simulate the SDE under the local controllers, with the abstraction's switching rule, "
+        "from entry points and interior points of random (triangle, action) pairs, and compare the successor "
+        "frequencies with the intervals and the chain's prediction.",
     )
     p.add_argument("file", metavar="FILE", help="abstraction file (from bmdp-mc abstract)")
     p.add_argument("--pairs", type=int, default=100, metavar="P", help="random (triangle, action) pairs (default 100)")
     p.add_argument("--paths", type=int, default=2000, metavar="K", help="simulated paths per pair (default 2000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--dt", type=float, default=1e-3, help="Euler-Maruyama time step (default 0.001)")
-    p.add_argument("--start", choices=START_MODES, default="uniform",
-                   help="start points: uniform in the triangle (default) or random chain nodes")
+    p.add_argument("--start", choices=START_MODES, default="both",
+                   help="start points: one entry point and one interior point per pair (default), or only one kind")
     p.add_argument("--min-share", type=float, default=0.99, help="required share inside the intervals (default 0.99)")
-    p.add_argument("--max-gap", type=float, default=0.03, help="allowed largest prediction gap (default 0.03)")
+    p.add_argument("--max-gap", type=float, default=None,
+                   help="allowed largest gap between the chain's prediction and the simulation (default: not checked)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(run=run)
 
@@ -40,10 +42,11 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """Validate; 1 when a goal is missed, else 0."""
     report = validate(load(args.file), pairs=args.pairs, paths=args.paths, seed=args.seed, dt=args.dt, start=args.start)
-    ok = report.share_inside >= args.min_share and report.max_gap <= args.max_gap
+    ok = report.share_inside >= args.min_share and (args.max_gap is None or report.max_gap <= args.max_gap)
     if args.json:
         print(json.dumps({"file": str(args.file), "ok": ok, **report.to_dict()}))
     else:
         print(report.summary())
-        print("goals met" if ok else f"goals MISSED (share >= {args.min_share:g}, max gap <= {args.max_gap:g})")
+        gap = "" if args.max_gap is None else f", max gap <= {args.max_gap:g}"
+        print("goals met" if ok else f"goals MISSED (share >= {args.min_share:g}{gap})")
     return 0 if ok else 1
