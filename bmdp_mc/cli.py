@@ -27,6 +27,7 @@ COMMANDS: tuple[str, ...] = (
     "plan",
     "simulate",
     "run",
+    "report",
 )
 
 

@@ -13,6 +13,11 @@ abstraction time in the table is the build's wall time, stored in the file (so a
 the time of the build that made it). Before the first plan a one-line formula is translated and a
 two-state model solved once, so that loading the LTL parser and the solver's compiled kernels (one-time
 costs of a process, about 1 s and up to 10 s) is not counted as policy time.
+
+Output: per spec the figures ``<spec>_route``, ``<spec>_values`` and ``<spec>_trajectories`` (PNG, or
+SVG with ``figure_format="svg"``) and the policy file; ``table.md``; ``results.json`` (the rows, the
+stages with their times, the command line and the versions); ``report.html`` (:mod:`bmdp_mc.report`).
+The default workspace is the warehouse bundled with the package (:func:`bmdp_mc.bundled.bundled_path`).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import platform
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -28,23 +34,29 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from .bundled import bundled_path
 from .errors import BmdpError
+from .plotting import FIGURE_FORMATS
+from .progress import activity
 from .workspace import Workspace, load_workspace
 
 if TYPE_CHECKING:
     from .abstraction import Abstraction
 
-__all__ = ["SPECS", "DEFAULT_WORKSPACE", "Row", "Context", "cached_abstraction", "bmdp_rows", "run_main_job",
-           "format_table"]
+__all__ = ["SPECS", "DEFAULT_WORKSPACE", "Row", "Stage", "Context", "cached_abstraction", "bmdp_rows", "run_main_job",
+           "format_table", "format_summary", "format_range", "format_probability", "versions", "FIGURES"]
 
 #: The paper's tasks.
 SPECS: dict[str, str] = {
     "phiG": "(!p9 U (p1|p3)) & (!p9 U (p2|p4)) & (!p9 U (p5|p6|p7|p8)) & F p9",
     "phiS": "F((p1|p3) & X F((p2|p4) & X F((p5|p6|p7|p8) & X F p9)))",
 }
-DEFAULT_WORKSPACE = "models/warehouse.json"
+#: The bundled warehouse (``models/warehouse.json`` in the repository, package data when installed).
+DEFAULT_WORKSPACE: Path = bundled_path("warehouse.json")
 #: Simulated paths drawn per spec.
 PLOTTED_PATHS = 20
+#: The figures of each spec: key in a row's ``figures`` -> file name stem after ``<spec>_``.
+FIGURES: dict[str, str] = {"route": "route", "values": "values", "trajectories": "trajectories"}
 
 
 @dataclass
@@ -67,6 +79,19 @@ class Row:
 
 
 @dataclass
+class Stage:
+    """One step of the job and its wall time: ``name`` (e.g. ``phiG simulate``), ``seconds``, ``detail``."""
+
+    name: str
+    seconds: float
+    detail: str = ""
+
+    def line(self) -> str:
+        """The stage as one aligned line."""
+        return f"{self.name:<22} {self.seconds:>9.3f} s  {self.detail}".rstrip()
+
+
+@dataclass
 class Context:
     """What every method gets: the workspace, the output directory and the run options."""
 
@@ -81,6 +106,19 @@ class Context:
     options: dict[str, Any] = field(default_factory=dict)
     #: Target triangle count of the abstraction (None: the map's).
     triangles: int | None = None
+    #: Image format of the figures (``png`` or ``svg``).
+    figure_format: str = "png"
+    #: The stages done so far (:meth:`stage`).
+    stages: list[Stage] = field(default_factory=list)
+
+    def stage(self, name: str, seconds: float, detail: str = "") -> None:
+        """Record a finished stage and log its line."""
+        self.stages.append(Stage(name, seconds, detail))
+        self.log(self.stages[-1].line())
+
+    def figure(self, spec: str, kind: str) -> Path:
+        """Path of figure ``kind`` (a key of :data:`FIGURES`) of ``spec`` in the output directory."""
+        return self.out / f"{spec}_{FIGURES[kind]}.{self.figure_format}"
 
 
 def _cache_key(ws: Workspace, options: dict[str, Any]) -> str:
@@ -138,42 +176,70 @@ def _warm_up(abstraction: Abstraction) -> None:
 
 def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
     """The BMDP method: abstraction (cached), then per spec plan, simulate the pessimistic policy (seed
-    ``context.seed + i`` for the i-th spec), plot."""
+    ``context.seed + i`` for the i-th spec), draw the figures."""
     from .planning import plan
-    from .plotting_policy import plot_policy_arrows, plot_trajectories, plot_value_map
+    from .plotting_policy import plan_view, plot_route, plot_trajectories, plot_values
     from .simulation import simulate
 
+    t0 = time.perf_counter()
     abstraction, cached = cached_abstraction(context.workspace, context.out / "cache", density=context.density,
                                              triangles=context.triangles, jobs=context.jobs, log=context.log)
-    context.log(f"abstraction: {abstraction.summary()}")
+    context.stage("abstraction", time.perf_counter() - t0,
+                  f"{'from the cache' if cached else 'built'}: {abstraction.summary()}")
+    t0 = time.perf_counter()
     _warm_up(abstraction)
+    context.stage("warm-up", time.perf_counter() - t0, "LTL parser and solver kernels loaded (not policy time)")
+    ws, tri = abstraction.workspace, abstraction.triangulation
+    # the previous spec's times: the estimates behind the progress lines' ETA (a simulation's time
+    # depends on the robot time of its runs far more than on their number)
+    took: dict[str, float] = {}
     rows = []
     for index, (name, spec) in enumerate(specs.items()):
         plans = [plan(abstraction, spec, kernels=PLAN_KERNELS) for _ in range(PLAN_REPEATS)]
         result = plans[-1]
         policy_seconds = float(np.median([p.policy_seconds for p in plans]))
         result.save(context.out / f"{name}_policy.npz")
-        context.log(f"{name}: planned in {policy_seconds:.4f} s (median of {PLAN_REPEATS}); "
-                    f"pessimistic {result.pessimistic}")
+        r = result.pessimistic
+        context.stage(f"{name} plan", policy_seconds,
+                      f"median of {PLAN_REPEATS}; {result.product.num_states} product states; "
+                      f"pessimistic [{r['lower']:.3g}, {r['upper']:.3g}] at the start")
+        t0 = time.perf_counter()
         # seed + index: independent samples per spec (the specs' routes may coincide)
-        outcome = simulate(abstraction, result, which="pessimistic", runs=context.runs, seed=context.seed + index,
-                           record=PLOTTED_PATHS)
+        with activity(f"{name} simulate {context.runs} runs", expected=took.get("simulate")):
+            outcome = simulate(abstraction, result, which="pessimistic", runs=context.runs, seed=context.seed + index,
+                               record=PLOTTED_PATHS)
+        seconds = took["simulate"] = time.perf_counter() - t0
         summary = outcome.summary()
-        context.log(f"{name}: success {summary['successes']}/{summary['runs']}, failures {summary['failures']}")
-        plot_policy_arrows(abstraction, result.hybrid, context.out / f"{name}_policy.png")
-        plot_value_map(abstraction, result.hybrid, context.out / f"{name}_lower.png")
-        plot_trajectories(abstraction, outcome.paths, outcome.status[:PLOTTED_PATHS] == 1,
-                          context.out / f"{name}_trajectories.png",
-                          title=f"{PLOTTED_PATHS} runs of the pessimistic policy for {name}")
+        lo, hi = summary["ci95"]
+        context.stage(f"{name} simulate", seconds,
+                      f"{summary['successes']}/{summary['runs']} successes (95% [{lo:.3f}, {hi:.3f}]), "
+                      + ", ".join(f"{k} {v}" for k, v in summary["failures"].items()))
+        t0 = time.perf_counter()
+        view = plan_view(result, name)
+        recorded = min(PLOTTED_PATHS, context.runs)
+        with activity(f"{name} figures", expected=took.get("figures")):
+            figures = {
+                "route": plot_route(ws, view, context.figure(name, "route")),
+                "values": plot_values(ws, view, context.figure(name, "values")),
+                "trajectories": plot_trajectories(
+                    ws, tri, outcome.paths, outcome.status[:recorded] == 1, context.figure(name, "trajectories"),
+                    title=f"{name}: {recorded} of the {context.runs} simulated runs of the pessimistic policy",
+                    formula=spec),
+            }
+        took["figures"] = time.perf_counter() - t0
+        context.stage(f"{name} figures", took["figures"],
+                      f"route ({len(view.route)} steps, {view.route_end}), values, trajectories")
         rows.append(Row(
             method="bmdp", spec=name, abstraction_seconds=abstraction.seconds, policy_seconds=policy_seconds,
-            success_rate=summary["success_rate"], lower=result.pessimistic["lower"], upper=result.pessimistic["upper"],
+            success_rate=summary["success_rate"], lower=r["lower"], upper=r["upper"],
             extra={"formula": spec, "ci95": summary["ci95"], "failures": summary["failures"],
                    "mean_time": summary["mean_time"], "runs": summary["runs"], "cached": cached,
                    "policy_seconds_parts": {k: float(np.median([p.seconds[k] for p in plans]))
                                             for k in ("dfa", "product", "solve")},
                    "policy_seconds_runs": [p.policy_seconds for p in plans],
-                   "optimistic": result.optimistic, "product_states": result.product.num_states},
+                   "optimistic": result.optimistic, "product_states": result.product.num_states,
+                   "simulation_seconds": seconds, "route_steps": len(view.route), "route_end": view.route_end,
+                   "figures": {k: v.name for k, v in figures.items()}, "policy_file": f"{name}_policy.npz"},
         ))
     return rows
 
@@ -204,23 +270,100 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+def format_probability(v: float) -> str:
+    """A probability for people: ``0``, ``1``, ``0.9731``, ``3.98e-41``, never rounded to 1 or 0."""
+    if v in (0.0, 1.0):
+        return f"{v:g}"
+    if 1e-3 <= v < 1.0:
+        text = f"{v:.4f}"
+        return text if float(text) not in (0.0, 1.0) else f"{v:.10g}"
+    return f"{v:.3g}"
+
+
+def format_range(lower: float | None, upper: float | None) -> str:
+    """``[lower, upper]`` of two probabilities (``-`` when there is none)."""
+    return "-" if lower is None or upper is None else f"[{format_probability(lower)}, {format_probability(upper)}]"
+
+
+def format_summary(rows: list[Row]) -> str:
+    """The rows as an aligned plain-text table with units, and what its columns mean."""
+    header = ("method", "task", "abstraction", "policy", "runs", "success rate", "95% interval",
+              "pessimistic [lower, upper]", "optimistic [lower, upper]")
+    body = []
+    for r in rows:
+        opt = r.extra.get("optimistic")
+        ci = r.extra.get("ci95")
+        body.append((
+            r.method, r.spec,
+            "-" if r.abstraction_seconds is None else f"{r.abstraction_seconds:.2f} s",
+            f"{r.policy_seconds:.4f} s",
+            str(r.extra.get("runs", "-")),
+            f"{r.success_rate:.3f}",
+            "-" if ci is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]",
+            format_range(r.lower, r.upper),
+            "-" if opt is None else format_range(opt["lower"], opt["upper"]),
+        ))
+    right = {2, 3, 4, 5}
+    widths = [max(len(line[i]) for line in (header, *body)) for i in range(len(header))]
+
+    def line(cells) -> str:
+        return "  ".join(c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
+
+    lines = [line(header), line(["-" * w for w in widths]), *map(line, body), ""]
+    lines += [
+        "abstraction, policy: wall-clock time of the abstraction build (cached: the build that made it) and of",
+        "  computing both policies (DFA, product, solves; median of the repeats).",
+        "success rate: fraction of the simulated runs of the executed policy that satisfied the task, with its",
+        "  95% Wilson interval.",
+        "[lower, upper]: probability of satisfying the task from the start under that fixed policy, nature",
+        "  choosing the interval probabilities against it / for it (smr: its point MDP's value; imdp: none).",
+    ]
+    return "\n".join(lines)
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, the platform, bmdp_mc and its main dependencies (those installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from . import __version__
+
+    out = {"python": platform.python_version(), "platform": platform.platform(), "bmdp_mc": __version__}
+    for name in ("numpy", "scipy", "shapely", "triangle", "lark", "stormpy", "numba", "matplotlib"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
 def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path = "out", runs: int = 1000,
                  seed: int = 0, density: float = 750.0, triangles: int | None = None, jobs: int | None = None,
                  methods: tuple[str, ...] = ("bmdp",), specs: dict[str, str] | None = None,
-                 options: dict[str, Any] | None = None,
+                 options: dict[str, Any] | None = None, figure_format: str = "png",
+                 command: list[str] | None = None,
                  log: Callable[[str], None] = lambda s: None) -> list[Row]:
-    """Run the main job; writes ``table.md``, ``results.json`` and the plots into ``out``; ``options``
-    go to the methods (:attr:`Context.options`)."""
+    """Run the main job; writes ``table.md``, ``results.json``, the figures (``figure_format`` png or
+    svg) and ``report.html`` into ``out``; ``options`` go to the methods (:attr:`Context.options`);
+    ``command`` is recorded as the command line that ran the job (None: called from Python)."""
+    from .report import write_report
+
     started = time.perf_counter()
+    if figure_format not in FIGURE_FORMATS:
+        raise BmdpError(f"figure format {figure_format!r} is not one of {', '.join(FIGURE_FORMATS)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ws = load_workspace(workspace)
-    context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles)
+    context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles, figure_format)
     specs = dict(SPECS if specs is None else specs)
     producers = [_method(m) for m in methods]  # fail on an unknown method before any work
     rows = [row for producer in producers for row in producer(context, specs)]
     (out / "table.md").write_text(format_table(rows) + "\n")
     (out / "results.json").write_text(json.dumps(
-        {"workspace": str(workspace), "runs": runs, "seed": seed, "density": density, "triangles": triangles,
-         "seconds": time.perf_counter() - started, "rows": [r.to_json() for r in rows]}, indent=1))
+        {"workspace": str(workspace), "workspace_name": ws.name, "runs": runs, "seed": seed, "density": density,
+         "triangles": triangles, "seconds": time.perf_counter() - started, "rows": [r.to_json() for r in rows],
+         "methods": list(methods), "specs": specs, "figure_format": figure_format,
+         "stages": [asdict(s) for s in context.stages],
+         "command": None if command is None else list(command), "versions": versions(),
+         "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}, indent=1))
+    write_report(out)
     return rows

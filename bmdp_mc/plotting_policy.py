@@ -1,97 +1,246 @@
-"""Plots of a plan on its map: the policy's actions as arrows, a map of values, simulated trajectories.
+"""Figures of a plan on its map: the route the pessimistic policy takes, the pessimistic and
+optimistic values, and simulated runs.
 
-All build on :mod:`bmdp_mc.plotting` (figure, map and triangulation layers) and show one DFA state of
-the product: by default that of the initial product state.
+The figures read a :class:`PlanView`, which speaks of triangles only: per-triangle values and the
+route as (triangle, next triangle, DFA state) steps. :func:`plan_view` is the one place that
+computes a view from a :class:`~bmdp_mc.planning.Plan` and its abstraction, so that a change in how
+abstract states are built changes that function only.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from .plotting import draw_triangulation, draw_workspace, save_figure, workspace_figure
+from .plotting import add_legend, draw_triangulation, draw_workspace, map_legend_handles, save_figure, workspace_panels
+from .triangulation import Triangulation
+from .workspace import Workspace
 
 if TYPE_CHECKING:
-    from .abstraction import Abstraction
-    from .planning import HybridPolicy
+    from .planning import Plan
 
-__all__ = ["plot_policy_arrows", "plot_value_map", "plot_trajectories", "initial_dfa_state"]
+__all__ = ["RouteStep", "PlanView", "plan_view", "route_legs", "plot_route", "plot_values", "plot_trajectories",
+           "STAGE_COLORS"]
 
-
-def initial_dfa_state(policy: "HybridPolicy") -> int:
-    """The DFA state of the initial product state (the start's label already read)."""
-    return int(policy.dfa_state[policy.initial])
-
-
-def _slice(abstraction: "Abstraction", policy: "HybridPolicy", values: np.ndarray, z: int | None, fill) -> np.ndarray:
-    """(n_triangles,) values at the product states (q, z); ``fill`` where (q, z) was not built."""
-    z = initial_dfa_state(policy) if z is None else z
-    return policy.dense(values, abstraction.num_triangles, fill=fill)[:, z]
+#: Colours of the route's legs (one per DFA stage along the route), in order.
+STAGE_COLORS: tuple[str, ...] = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:cyan",
+                                 "tab:olive", "navy", "darkgreen", "indigo")
+#: A route stops after this many steps (a policy that never accepts may wander).
+MAX_ROUTE_STEPS = 2000
 
 
-def plot_policy_arrows(abstraction: "Abstraction", policy: "HybridPolicy", path: str | Path, *,
-                       which: str = "pessimistic", z: int | None = None) -> Path:
-    """The triangulation with, per triangle, an arrow from its centroid to the midpoint of the edge its
-    action aims at, in DFA state ``z`` (default: the initial product state's)."""
-    A = abstraction
-    choice = _slice(A, policy, policy.policy(which).choice, z, -1)
-    fig, ax = workspace_figure(A.workspace, width=7.0)
-    draw_triangulation(ax, A.triangulation)
-    draw_workspace(ax, A.workspace)
-    q = np.flatnonzero(choice >= 0)
-    edge = A.choice_edge[A.imdp.choice_offsets[q] + choice[q]]
-    q, edge = q[edge >= 0], edge[edge >= 0]
-    corners = A.triangles[q]
-    mid = 0.5 * (corners[np.arange(len(q)), edge] + corners[np.arange(len(q)), (edge + 1) % 3])
-    base = A.triangulation.centroids[q]
-    d = 0.8 * (mid - base)
-    ax.quiver(base[:, 0], base[:, 1], d[:, 0], d[:, 1], angles="xy", scale_units="xy", scale=1,
-              color="tab:blue", width=0.003, zorder=5)
-    ax.set_title(f"{which} policy, DFA state {initial_dfa_state(policy) if z is None else z}\n{policy.spec}",
-                 fontsize=8)
-    return save_figure(fig, path)
+@dataclass(frozen=True)
+class RouteStep:
+    """One step of the route: the policy in ``triangle`` at DFA state ``dfa_state`` aims at
+    ``next_triangle``."""
+
+    triangle: int
+    next_triangle: int
+    dfa_state: int
 
 
-def plot_value_map(abstraction: "Abstraction", policy: "HybridPolicy", path: str | Path, *,
-                   which: str = "pessimistic", bound: str = "lower", z: int | None = None) -> Path:
-    """Per triangle, the ``bound`` (lower/upper) value of policy ``which`` in DFA state ``z``; on a
-    log10 scale when the positive values span more than three orders of magnitude (blank: not in the
-    product, or value 0 on the log scale)."""
-    A = abstraction
-    values = _slice(A, policy, getattr(policy.policy(which), bound), z, np.nan)
-    positive = values[np.isfinite(values) & (values > 0)]
-    log = positive.size > 0 and positive.min() < 1e-3
-    if log:
-        shown = np.where(values > 0, np.log10(np.where(values > 0, values, 1.0)), np.nan)
-        vmin, label = float(np.floor(np.log10(positive.min()))), f"log10 {bound} value"
-    else:
-        shown, vmin, label = values, 0.0, f"{bound} value"
-    fig, ax = workspace_figure(A.workspace, width=7.0)
+@dataclass(frozen=True, eq=False)
+class PlanView:
+    """What the plan figures show, per triangle of ``triangulation``.
+
+    ``pessimistic`` / ``optimistic``: (n_triangles,) probability of the task from each triangle (the
+    pessimistic policy's lower bound / the optimistic policy's upper bound; NaN where the plan has no
+    value); ``route``: the steps the pessimistic policy aims at from the start; ``route_end``: why it
+    stops (``accepted``, ``rejected``, ``loop``, ``no action``, ``not in the product``, ``too long``);
+    ``segments``: optional (k, 2, 2) line segments drawn on the route figure (e.g. entry segments).
+    """
+
+    name: str
+    formula: str
+    triangulation: Triangulation
+    pessimistic: np.ndarray
+    optimistic: np.ndarray
+    route: list[RouteStep]
+    route_end: str
+    segments: np.ndarray | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def plan_view(plan: "Plan", name: str) -> PlanView:
+    """The :class:`PlanView` of a plan: values of starting in each triangle (product state
+    ``(q, delta(z0, L(q)))``) and the route of the pessimistic policy from the plan's start, following
+    the neighbour each chosen action aims at and the DFA along the regions entered."""
+    A, hybrid = plan.abstraction, plan.hybrid
     tri = A.triangulation
-    art = ax.tripcolor(tri.vertices[:, 0], tri.vertices[:, 1], tri.triangles,
-                       facecolors=np.ma.masked_invalid(shown), cmap="viridis", vmin=vmin,
-                       vmax=0.0 if log else 1.0, zorder=1)
-    draw_workspace(ax, A.workspace)
-    fig.colorbar(art, ax=ax, shrink=0.8, label=label)
-    ax.set_title(f"{bound} value of the {which} policy, DFA state {initial_dfa_state(policy) if z is None else z}\n"
-                 f"{policy.spec}", fontsize=8)
+    n = A.num_triangles
+    letter = tri.region + 1
+    first = hybrid.dfa_table[hybrid.dfa_initial, letter]  # (n,) DFA state after entering each triangle first
+    values = {}
+    for which, bound in (("pessimistic", "lower"), ("optimistic", "upper")):
+        table = hybrid.dense(getattr(hybrid.policy(which), bound), n, fill=np.nan)
+        v = table[np.arange(n), first]
+        # a triangle whose entry alone decides the task: its value is known without the product
+        v[hybrid.accepting[first]] = 1.0
+        v[hybrid.rejecting[first]] = 0.0
+        values[which] = v
+    index = hybrid.dense(np.arange(len(hybrid.model_state)), n, fill=-1)
+    choice = hybrid.policy("pessimistic").choice
+    route: list[RouteStep] = []
+    seen = set()
+    s, end = hybrid.initial, "too long"
+    while len(route) < MAX_ROUTE_STEPS:
+        q, z = int(hybrid.model_state[s]), int(hybrid.dfa_state[s])
+        if hybrid.accepting[z] or hybrid.rejecting[z]:
+            end = "accepted" if hybrid.accepting[z] else "rejected"
+            break
+        if (q, z) in seen:
+            end = "loop"
+            break
+        seen.add((q, z))
+        c = int(choice[s])
+        edge = int(A.choice_edge[A.imdp.choice_offsets[q] + c]) if c >= 0 and q < n else -1
+        target = int(tri.neighbors[q, edge]) if edge >= 0 else -1
+        if target < 0:
+            end = "no action"
+            break
+        route.append(RouteStep(q, target, z))
+        s = int(index[target, hybrid.dfa_table[z, letter[target]]])
+        if s < 0:
+            end = "not in the product"
+            break
+    return PlanView(name, plan.spec, tri, values["pessimistic"], values["optimistic"], route, end)
+
+
+def route_legs(view: PlanView) -> list[tuple[str, list[RouteStep]]]:
+    """The route cut into legs, one per DFA stage along it, each labelled ``from -> to`` with the
+    regions whose entry ends the previous leg and this one (``start`` for the first)."""
+    names = view.triangulation.region_names
+    region = view.triangulation.region
+
+    def place(t: int) -> str:
+        return names[region[t]] if region[t] >= 0 else f"triangle {t}"
+
+    legs: list[tuple[str, list[RouteStep]]] = []
+    steps: list[RouteStep] = []
+    origin = "start"
+    for i, step in enumerate(view.route):
+        steps.append(step)
+        following = view.route[i + 1].dfa_state if i + 1 < len(view.route) else None
+        if following is None or following != step.dfa_state:
+            reached = place(step.next_triangle)
+            if following is None and view.route_end != "accepted":
+                reached += f" ({view.route_end})"
+            legs.append((f"{origin} \u2192 {reached}", steps))
+            origin, steps = place(step.next_triangle), []
+    return legs
+
+
+def _title(target: Any, headline: str, formula: str) -> None:
+    """Title ``headline`` over the formula, on an Axes or (for several panels) a Figure."""
+    text = f"{headline}\n{formula}" if formula else headline
+    if hasattr(target, "suptitle"):
+        target.suptitle(text, fontsize=10)
+    else:
+        target.set_title(text, fontsize=10)
+
+
+def plot_route(ws: Workspace, view: PlanView, path: str | Path) -> Path:
+    """The route of the pessimistic policy from the start: one arrow per step from the centroid of a
+    triangle to that of the triangle its action aims at, the triangles of each leg (DFA stage)
+    shaded in the leg's colour; the legend names the legs."""
+    from matplotlib.lines import Line2D
+
+    tri = view.triangulation
+    fig, (ax,) = workspace_panels(ws, 1, width=7.0)
+    draw_triangulation(ax, tri, color="0.82", linewidth=0.3)
+    draw_workspace(ax, ws)
+    c = tri.centroids
+    handles = []
+    for k, (label, steps) in enumerate(route_legs(view)):
+        color = STAGE_COLORS[k % len(STAGE_COLORS)]
+        q = np.array([s.triangle for s in steps])
+        nxt = np.array([s.next_triangle for s in steps])
+        ax.tripcolor(tri.vertices[:, 0], tri.vertices[:, 1], tri.triangles[q], facecolors=np.zeros(len(q)),
+                     cmap=_single(color), alpha=0.22, edgecolors="none", zorder=1.5)
+        d = c[nxt] - c[q]
+        ax.quiver(c[q, 0], c[q, 1], d[:, 0], d[:, 1], angles="xy", scale_units="xy", scale=1, color=color,
+                  width=0.0035, headwidth=4, headlength=4.5, headaxislength=4, zorder=6)
+        handles.append(Line2D([], [], color=color, linewidth=2,
+                              label=f"leg {k + 1}: {label} ({len(steps)} steps, DFA state {steps[0].dfa_state})"))
+    if view.segments is not None and len(view.segments):
+        from matplotlib.collections import LineCollection
+
+        ax.add_collection(LineCollection(view.segments, colors="black", linewidths=1.0, zorder=5))
+        handles.append(Line2D([], [], color="black", linewidth=1.0, label="segment"))
+    handles.append(Line2D([], [], color="0.82", linewidth=0.8, label="triangle edge"))
+    add_legend(fig, handles + map_legend_handles(ws), columns=2, title_lines=2)
+    steps = len(view.route)
+    _title(ax, f"{view.name}: route of the pessimistic policy from the start ({steps} steps, {view.route_end})",
+           view.formula)
     return save_figure(fig, path)
 
 
-def plot_trajectories(abstraction: "Abstraction", paths: Sequence[np.ndarray], success: Sequence[bool],
-                      path: str | Path, *, title: str = "") -> Path:
+def _single(color: str) -> Any:
+    from matplotlib.colors import ListedColormap
+
+    return ListedColormap([color])
+
+
+def plot_values(ws: Workspace, view: PlanView, path: str | Path) -> Path:
+    """Two maps on one linear [0, 1] colour scale: per triangle the probability of the task when
+    starting there, guaranteed by the pessimistic policy (its lower bound) and at best (the optimistic
+    policy's upper bound); regions outlined; grey: no value (not in the product)."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Patch
+
+    tri = view.triangulation
+    fig, axes = workspace_panels(ws, 2, width=5.0, extra_height=0.6)
+    norm = Normalize(0.0, 1.0)
+    cmap = "viridis"
+    missing = False
+    panels = (("pessimistic", "guaranteed: pessimistic policy, lower bound"),
+              ("optimistic", "at best: optimistic policy, upper bound"))
+    for ax, (which, label) in zip(axes, panels):
+        values = getattr(view, which)
+        ok = np.isfinite(values)
+        missing |= bool((~ok).any())
+        ax.set_facecolor("0.88")
+        ax.tripcolor(tri.vertices[:, 0], tri.vertices[:, 1], tri.triangles[ok], facecolors=values[ok],
+                     cmap=cmap, norm=norm, edgecolors="none", zorder=1)
+        draw_workspace(ax, ws, tint=False, background=False)
+        if ok.any():
+            lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
+            label += f"\nrange over triangles [{lo:.3g}, {hi:.3g}]"
+        ax.set_title(label, fontsize=9)
+    for ax in axes[1:]:
+        ax.set_ylabel("")
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, shrink=0.85, pad=0.02,
+                 label=f"probability of satisfying {view.name}")
+    handles = map_legend_handles(ws, tint=False)
+    if missing:
+        handles.append(Patch(facecolor="0.88", edgecolor="none", label="no value (not in the product)"))
+    add_legend(fig, handles, title_lines=2)
+    _title(fig, f"{view.name}: probability of satisfying the task when starting in each triangle", view.formula)
+    return save_figure(fig, path)
+
+
+def plot_trajectories(ws: Workspace, tri: Triangulation, paths: Sequence[np.ndarray], success: Sequence[bool],
+                      path: str | Path, *, title: str = "", formula: str = "") -> Path:
     """Simulated paths over the map: successful runs in green, failed ones in red (end marked x)."""
-    A = abstraction
-    fig, ax = workspace_figure(A.workspace, width=7.0)
-    draw_triangulation(ax, A.triangulation, color="0.85", linewidth=0.3)
-    draw_workspace(ax, A.workspace)
-    for p, ok in zip(paths, success):
-        color = "tab:green" if ok else "tab:red"
-        ax.plot(p[:, 0], p[:, 1], color=color, linewidth=0.6, alpha=0.8, zorder=6)
-        if not ok:
-            ax.plot(*p[-1], marker="x", color=color, markersize=6, zorder=7)
-    ax.set_title(title, fontsize=8)
-    return save_figure(fig, path)
+    from matplotlib.lines import Line2D
 
+    fig, (ax,) = workspace_panels(ws, 1, width=7.0)
+    draw_triangulation(ax, tri, color="0.85", linewidth=0.3)
+    draw_workspace(ax, ws)
+    ok = np.asarray(success, dtype=bool)
+    for p, good in zip(paths, ok):
+        color = "tab:green" if good else "tab:red"
+        ax.plot(p[:, 0], p[:, 1], color=color, linewidth=0.6, alpha=0.8, zorder=6)
+        if not good:
+            ax.plot(*p[-1], marker="x", color=color, markersize=6, zorder=7)
+    handles = [Line2D([], [], color="tab:green", label=f"successful run ({int(ok.sum())})")]
+    if (~ok).any():
+        handles.append(Line2D([], [], color="tab:red", marker="x", label=f"failed run, x at its end ({int((~ok).sum())})"))
+    add_legend(fig, handles + map_legend_handles(ws) + [Line2D([], [], color="0.85", label="triangle edge")],
+               title_lines=2 if formula else 1)
+    _title(ax, title, formula)
+    return save_figure(fig, path)

@@ -32,7 +32,7 @@ def test_main_job_writes_table_json_plots_and_reuses_the_cache(tmp_path):
     assert (out / "table.md").read_text().strip() == format_table(rows)
     saved = json.loads((out / "results.json").read_text())
     assert saved["rows"][0]["spec"] == "reach" and saved["runs"] == 20
-    for name in ("reach_policy.png", "reach_lower.png", "reach_trajectories.png", "reach_policy.npz"):
+    for name in ("reach_route.png", "reach_values.png", "reach_trajectories.png", "reach_policy.npz", "report.html"):
         assert (out / name).stat().st_size > 0
     cache = sorted((out / "cache").iterdir())
     again = run_main_job(CORRIDOR, out=out, runs=20, seed=1, density=200, triangles=40, jobs=1, specs=SPECS)

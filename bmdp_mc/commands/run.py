@@ -1,12 +1,17 @@
-"""``bmdp-mc run [--workspace models/warehouse.json] [--runs N] [--out DIR] [--json] [--density D] [--jobs J]``
+"""``bmdp-mc run [--workspace JSON] [--runs N] [--out DIR] [--json] [--density D] [--jobs J] [--format png|svg]``
 (also ``--seed``, ``--triangles``, ``--with-smr``, ``--with-imdp``):
-the main job: abstraction (cached), phiG and phiS, plans, simulations, table, JSON and plots."""
+the main job: abstraction (cached), phiG and phiS, plans, simulations, table, JSON, figures and report.
+
+The stages are logged on stderr as they finish (one line each, with its time; a progress line on a
+terminal for the long ones); stdout has the table and, last, where everything was written, or with
+``--json`` one line of JSON."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from .show import _positive_int
 
@@ -28,11 +33,12 @@ def _positive_float(text: str) -> float:
 
 def register(subparsers) -> None:
     """Add the ``run`` sub-command."""
-    from ..mainjob import DEFAULT_WORKSPACE
+    from ..plotting import FIGURE_FORMATS
 
     p = subparsers.add_parser("run", help="the main job: warehouse, phiG and phiS, table and plots",
                               description=__doc__.splitlines()[0])
-    p.add_argument("--workspace", default=DEFAULT_WORKSPACE, metavar="JSON", help=f"map (default {DEFAULT_WORKSPACE})")
+    p.add_argument("--workspace", metavar="JSON",
+                   help="map (default: the warehouse bundled with the package, models/warehouse.json)")
     p.add_argument("--runs", type=_positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed of the simulations (default 0)")
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default out/)")
@@ -44,21 +50,41 @@ def register(subparsers) -> None:
         p.add_argument(f"--with-{name}", action="store_true", help=f"add the {name.upper()} baseline's rows")
     p.add_argument("--imdp-seconds", type=_positive_float, default=60.0, metavar="T",
                    help="wall-clock budget of each iMDP run, per spec (default 60)")
-    p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
+    p.add_argument("--format", dest="figure_format", choices=FIGURE_FORMATS, default="png",
+                   help="image format of the figures (default png)")
+    p.add_argument("--json", action="store_true", help="print the rows as one JSON object (one line)")
     p.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the main job and print its table (or JSON)."""
-    from ..mainjob import format_table, run_main_job
+def _command(args: argparse.Namespace, workspace: str) -> list[str]:
+    """The command line that reproduces this run, every option spelled out."""
+    cmd = ["bmdp-mc", "run", "--workspace", workspace, "--runs", str(args.runs), "--seed", str(args.seed),
+           "--out", str(args.out), "--density", f"{args.density:g}", "--format", args.figure_format]
+    for flag, value in (("--triangles", args.triangles), ("--jobs", args.jobs)):
+        if value is not None:
+            cmd += [flag, str(value)]
+    cmd += [f"--with-{name}" for name in BASELINES if getattr(args, f"with_{name}")]
+    if args.with_imdp:
+        cmd += ["--imdp-seconds", f"{args.imdp_seconds:g}"]
+    return cmd + (["--json"] if args.json else [])
 
+
+def run(args: argparse.Namespace) -> int:
+    """Run the main job and print its table (or JSON) and where it wrote its files."""
+    from ..mainjob import DEFAULT_WORKSPACE, format_summary, run_main_job
+
+    workspace = args.workspace if args.workspace is not None else str(DEFAULT_WORKSPACE)
     methods = ("bmdp", *(name for name in BASELINES if getattr(args, f"with_{name}")))
-    rows = run_main_job(args.workspace, out=args.out, runs=args.runs, seed=args.seed, density=args.density,
-                        triangles=args.triangles, jobs=args.jobs, methods=methods, options={"imdp_seconds": args.imdp_seconds},
-                        log=lambda s: print(s, file=sys.stderr))
+    rows = run_main_job(workspace, out=args.out, runs=args.runs, seed=args.seed, density=args.density,
+                        triangles=args.triangles, jobs=args.jobs, methods=methods,
+                        options={"imdp_seconds": args.imdp_seconds}, figure_format=args.figure_format,
+                        command=_command(args, workspace), log=lambda s: print(s, file=sys.stderr, flush=True))
     if args.json:
         print(json.dumps({"rows": [r.to_json() for r in rows]}))
-    else:
-        print(format_table(rows))
-        print(f"\nwrote {args.out}/table.md, {args.out}/results.json and the plots")
+        return 0
+    figures = sum(len(r.extra.get("figures", {})) for r in rows)
+    print(format_summary(rows))
+    print()
+    print(f"wrote {Path(args.out) / 'report.html'} (open it in a browser): the table, {figures} figures, "
+          f"table.md, results.json and the policy files, in {args.out}")
     return 0

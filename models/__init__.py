@@ -1,0 +1,1 @@
+"""Bundled data: ``warehouse.json`` ships in the wheel as package data of ``bmdp_mc.models``."""
