@@ -41,6 +41,7 @@ td.num { text-align: right; font-variant-numeric: tabular-nums; }
 code, pre { font-family: ui-monospace, monospace; font-size: 0.9em; }
 pre { background: #f5f5f5; padding: 0.6em; overflow-x: auto; white-space: pre-wrap; }
 figure { margin: 1.5em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figure img.map { width: 760px; }
 figcaption { font-size: 0.9em; color: #444; }
 p.note { font-size: 0.9em; color: #444; }
 """
@@ -93,7 +94,8 @@ def _figures(out: Path, rows: list[dict[str, Any]], specs: dict[str, str]) -> st
                 continue
             if not (out / file).is_file():
                 raise ReportError(f"{out / file}: figure listed in results.json is missing")
-            parts.append(f'<figure><img src="{_e(file)}" alt="{_e(name)}: {_e(key)}">'
+            wide = ' class="map"' if key != "values" else ""
+            parts.append(f'<figure><img{wide} src="{_e(file)}" alt="{_e(name)}: {_e(key)}">'
                          f"<figcaption>{_e(caption)}</figcaption></figure>")
     return "\n".join(parts)
 
@@ -112,7 +114,9 @@ def render_report(out: str | Path, results: dict[str, Any]) -> str:
                            f'<td>{_e(s.get("detail", ""))}</td></tr>' for s in stages)
     version_rows = "\n".join(f"<tr><td>{_e(k)}</td><td>{_e(v)}</td></tr>"
                              for k, v in results.get("versions", {}).items())
-    settings = ", ".join(f"{k} {results[k]}" for k in ("runs", "seed", "density", "triangles") if k in results)
+    triangles = results.get("triangles")
+    settings = (f"{results.get('runs')} runs per task, seed {results.get('seed')}, density {results.get('density', 0):g}, "
+                f"{'the map’s triangle count' if triangles is None else f'{triangles} triangles'}")
     return f"""<!DOCTYPE html>
 <html lang="en">
 <head>
