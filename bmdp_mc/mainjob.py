@@ -36,7 +36,7 @@ import numpy as np
 
 from .bundled import bundled_path
 from .errors import BmdpError
-from .plotting import FIGURE_FORMATS
+from .plotting import FIGURE_FORMATS, image_path
 from .progress import activity
 from .workspace import Workspace, load_workspace
 
@@ -350,6 +350,7 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
     started = time.perf_counter()
     if figure_format not in FIGURE_FORMATS:
         raise BmdpError(f"figure format {figure_format!r} is not one of {', '.join(FIGURE_FORMATS)}")
+    image_path(f"figure.{figure_format}")  # matplotlib is there and writes the format, before any work
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ws = load_workspace(workspace)

@@ -10,7 +10,24 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["read_members", "typed_meta"]
+__all__ = ["read_members", "typed_meta", "archive_format"]
+
+
+def archive_format(path: str | Path) -> str | None:
+    """The ``format`` member of one of bmdp_mc's ``.npz`` archives at ``path`` (e.g.
+    ``bmdp_mc-abstraction/1``), whatever the file's name; None for any other file (missing, not a zip
+    archive, no scalar string ``format`` member)."""
+    path = Path(path)
+    if not path.is_file() or not zipfile.is_zipfile(path):
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "format" not in data.files:
+                return None
+            found = data["format"]
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+        return None
+    return str(found) if found.dtype.kind == "U" and found.shape == () else None
 
 
 def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception]) -> dict[str, np.ndarray]:

@@ -13,6 +13,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .errors import BmdpError
 from .triangulation import Triangulation
 from .workspace import Workspace
 
@@ -24,6 +25,7 @@ __all__ = [
     "map_legend_handles",
     "add_legend",
     "save_figure",
+    "image_path",
     "plot_workspace",
     "FIGURE_FORMATS",
     "OBSTACLE_COLOR",
@@ -143,13 +145,30 @@ def draw_triangulation(ax: Any, tri: Triangulation, *, color: str = "0.6", linew
     ax.triplot(mesh, color=color, linewidth=linewidth, zorder=1)
 
 
+def image_path(path: str | Path) -> Path:
+    """``path`` with ``.png`` added when it has no suffix; a :class:`BmdpError` when matplotlib
+    cannot write the format of its suffix."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+    except ModuleNotFoundError:
+        raise BmdpError("drawing figures needs matplotlib: pip install 'bmdp_mc[plot]'") from None
+    path = Path(path)
+    if not path.suffix:
+        path = path.with_name(path.name + ".png")
+    supported = FigureCanvasAgg.get_supported_filetypes()
+    if path.suffix.lower().lstrip(".") not in supported:
+        raise BmdpError(f"{path}: unsupported image format {path.suffix!r}; supported: {', '.join(sorted(supported))}")
+    return path
+
+
 def save_figure(fig: Any, path: str | Path, *, dpi: int = 150) -> Path:
-    """Write the figure in the format of the suffix (PNG, or SVG with its text kept as text and
-    without a date, so that the same figure gives the same file) and return the path."""
+    """Write the figure in the format of the suffix (PNG, SVG with its text kept as text and without a
+    date, so that the same figure gives the same file, or any other format matplotlib writes; no
+    suffix: ``.png`` is added) and return the path written."""
     import matplotlib
 
-    path = Path(path)
-    fmt = path.suffix.lower().lstrip(".") or "png"
+    path = image_path(path)
+    fmt = path.suffix.lower().lstrip(".")
     metadata = {"Date": None} if fmt == "svg" else None
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "bmdp_mc"}):
         fig.savefig(path, dpi=dpi, format=fmt, metadata=metadata)
@@ -157,7 +176,8 @@ def save_figure(fig: Any, path: str | Path, *, dpi: int = 150) -> Path:
 
 
 def plot_workspace(ws: Workspace, tri: Triangulation | None = None, path: str | Path | None = None) -> Any:
-    """The map with its triangulation (if given); written to ``path`` when given. Returns the Figure."""
+    """The map with its triangulation (if given); written to ``path`` when given (see
+    :func:`save_figure`). Returns the Figure."""
     from matplotlib.lines import Line2D
 
     fig, ax = workspace_figure(ws)

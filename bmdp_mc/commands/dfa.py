@@ -18,7 +18,7 @@ def register(subparsers) -> None:
     p.add_argument("formula", metavar="FORMULA", help="co-safe LTL formula, e.g. 'F(a & X F b)'")
     form = p.add_mutually_exclusive_group()
     form.add_argument("--json", action="store_true",
-                      help="print states, initial, accepting, propositions and transitions as JSON")
+                      help="print states, initial, accepting, propositions and transitions as one line of JSON")
     form.add_argument("--dot", action="store_true", help="print the automaton in Graphviz dot syntax")
     p.set_defaults(run=run)
 
@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     formula = parse(args.formula)
     dfa = to_dfa(formula)
     if args.json:
-        print(json.dumps(dfa.as_dict(), indent=2))
+        print(json.dumps(dfa.as_dict()))
     elif args.dot:
         print(dfa.to_dot(), end="")
     else:

@@ -1,7 +1,7 @@
 """``bmdp-mc export SOURCE --format F -o PATH [--spec FORMULA] [--epsilon E]``: write a model for other tools.
 
-SOURCE is an abstraction file (``.npz``: its BMDP with region labels and ``failure``) or any model file
-``check`` reads. With ``--spec`` the product with the formula's DFA is exported (label ``accept``).
+SOURCE is an abstraction file (recognised by its content, whatever its name: its BMDP with region labels
+and ``failure``) or any model file ``check`` reads. With ``--spec`` the product with the formula's DFA is exported (label ``accept``).
 """
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..errors import BmdpError
 from ..imdp import IMDP
 from ..io import FORMATS, export
 
@@ -34,7 +35,8 @@ def register(subparsers) -> None:
         "formula's DFA), or any model file check reads, in another tool's format. Bounds are written "
         "exactly as computed; only --epsilon raises zero lower bounds (and says so in the output).",
     )
-    p.add_argument("source", metavar="SOURCE", help="abstraction file (.npz) or model file (.prism, .drn, .umb, ...)")
+    p.add_argument("source", metavar="SOURCE",
+                   help="abstraction file (any name) or model file (.prism, .drn, .umb, .tra, .bmdp)")
     p.add_argument("--format", "-f", required=True, choices=FORMATS, help="output format")
     p.add_argument("-o", "--output", required=True, metavar="PATH",
                    help="output file (explicit: the .tra path or its stem; .lab and .sta go beside it)")
@@ -50,11 +52,18 @@ def register(subparsers) -> None:
 
 def load_source(source: str | Path, spec: str | None = None) -> IMDP:
     """The interval MDP of an abstraction or model file, or its product with ``spec``'s DFA."""
+    from ..abstraction import FORMAT as ABSTRACTION_FORMAT
+    from ..npzfile import archive_format
+
     source = Path(source)
-    if source.suffix.lower() == ".npz":
+    found = archive_format(source)
+    if found is not None and found.startswith(ABSTRACTION_FORMAT.split("/")[0] + "/"):
         from ..abstraction import load
 
-        model = load(source).imdp
+        model = load(source).imdp  # another version of the format: load names it
+    elif found is not None:
+        raise BmdpError(f"{source}: a {found.split('/')[0].removeprefix('bmdp_mc-')} file, not an abstraction "
+                        "or model file")
     else:
         from ..checking import load_model
 

@@ -38,7 +38,9 @@ def register(subparsers) -> None:
         "show", help="validate and plot a workspace with its triangulation", description=__doc__.splitlines()[0]
     )
     p.add_argument("workspace", metavar="WORKSPACE", help="workspace JSON file")
-    p.add_argument("-o", "--output", metavar="PNG", help="write the map with its triangulation to this image")
+    p.add_argument("-o", "--output", metavar="IMAGE",
+                   help="write the map with its triangulation to this image (format from the suffix: png, svg, "
+                        "pdf, ...; none: .png is added)")
     p.add_argument("--triangles", type=_positive_int, metavar="N", help="target triangle count (default: the map's)")
     p.add_argument("--min-angle", type=_angle, default=DEFAULT_MIN_ANGLE, metavar="DEG",
                    help=f"minimum triangle angle in degrees (default {DEFAULT_MIN_ANGLE:g})")
@@ -47,6 +49,10 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print a summary of the workspace and its triangulation; write the plot if asked."""
+    if args.output:
+        from ..plotting import image_path
+
+        image_path(args.output)  # an unwritable format fails before any work
     ws = load_workspace(args.workspace)
     tri = triangulate(ws, triangles=args.triangles, min_angle=args.min_angle)
     x0, y0, x1, y1 = ws.bounds.bounds
@@ -60,8 +66,7 @@ def run(args: argparse.Namespace) -> int:
     for i, name in enumerate(ws.region_names):
         print(f"region     {name}: area {ws.regions[name].area:g}, {counts[i + 1]} triangles")
     if args.output:
-        from ..plotting import plot_workspace
+        from ..plotting import plot_workspace, save_figure
 
-        plot_workspace(ws, tri, args.output)
-        print(f"wrote      {args.output}")
+        print(f"wrote      {save_figure(plot_workspace(ws, tri), args.output)}")
     return 0
