@@ -1,0 +1,174 @@
+"""README's command-line examples, executed: every ``bmdp-mc ...`` line of a fenced block is either run
+here (and exits as README says, with the output README shows where it shows one) or listed in
+:data:`EXCLUDED` with the reason. A new example in README fails :func:`test_every_example_is_classified`
+until it is added to one of the two tables.
+
+The examples run in a scratch directory holding a link to the repository's ``models/`` (README's paths
+are relative to the repository root) and the small files README refers to (``model.prism``,
+``bad.json``). Optional arguments written ``[--like this]`` are dropped: the example runs in its
+minimal form.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from bmdp_mc.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+PHI_S = "F((p1|p3) & X F((p2|p4) & X F((p5|p6|p7|p8) & X F p9)))"
+
+#: Examples not run here, with the reason.
+EXCLUDED: dict[str, str] = {
+    "python3 -m venv .venv && .venv/bin/pip install -e '.[test,plot]' && .venv/bin/bmdp-mc run":
+        "the installation itself: .ci/run performs it from a clean clone",
+    "bmdp-mc run [--workspace models/warehouse.json] [--runs 1000] [--out out] [--density 750] [--jobs J] [--json]":
+        "the full main job (about a minute); tests/test_run_output.py and test_mainjob.py run `run` on the corridor",
+    "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start uniform|node] [--dt 0.001] [--json]":
+        "200,000 Monte Carlo paths (about 1.5 min); tests/test_abstraction.py runs validate on a small map",
+    "bmdp-mc export SOURCE --format prism|explicit|drn|umb|bmdp-tool -o PATH [--spec FORMULA] [--epsilon E]":
+        "a synopsis with placeholders; tests/test_export_cli.py runs every format",
+    "bmdp-mc regress suite.toml --junit report.xml --jobs 2":
+        "suite.toml is README's sketch of a manifest, not a file; tests/test_regress.py covers --junit and --jobs",
+    "bmdp-mc regress suite.toml --json": "suite.toml is README's sketch of a manifest; tests/test_regress.py covers --json",
+    "bmdp-mc regress suite.toml --update": "suite.toml is README's sketch of a manifest; tests/test_regress.py covers --update",
+}
+
+#: The examples run here: command -> (exit status, text its stdout or stderr must contain, or None).
+CHEAP: dict[str, tuple[int, str | None]] = {
+    "bmdp-mc check models/examples/zero_lower_bound.prism 'Pmax=? [F \"goal\"]' --engine both":
+        (0, "lower      0.3   (nature minimises the probability)"),
+    "bmdp-mc check models/examples/interval_robot.prism 'Pmaxmin=? [F<=k s=N]' --const eps=0.1,k=4": (0, None),
+    "bmdp-mc check models/examples/interval_robot.prism models/examples/interval_robot.props --const eps=0.1 "
+    "--engine both": (0, None),
+    "bmdp-mc check models/examples/interval_robot.prism 'R{\"steps\"}min=? [F \"target\" | \"home\"]' --const eps=0.1 "
+    "--engine both": (0, None),
+    "bmdp-mc check model.prism 'Pmax=? [F \"a\" & F \"b\"]'":
+        (2, "bmdp-mc check: error: property 'Pmax=? [F \"a\" & F \"b\"]': 'F \"a\" & F \"b\"' reads as (F \"a\") & (F \"b\")"),
+    "bmdp-mc dfa 'F(a & X F b)'": (0, "README"),  # stdout exactly as README shows it
+    "bmdp-mc dfa 'F a' --json": (0, '{"states": 2, "initial": 0, "accepting": [1], "propositions": ["a"],'),
+    "bmdp-mc dfa 'F a' --dot | dot -Tpdf > dfa.pdf": (0, "digraph"),  # the bmdp-mc part of the pipeline
+    "bmdp-mc dfa '!(F a)'": (2, "bmdp-mc dfa: error: not syntactically co-safe: G (negated F) at column 3"),
+    "bmdp-mc show bad.json": (2, "README"),  # stderr exactly as README shows it
+    "bmdp-mc regress models/regress/core.toml": (0, "passed, 0 failed"),
+}
+
+#: README shows this example's result, but `check` refuses the formula as ambiguous between bmdp_mc's
+#: and PRISM's LTL precedence until `check` reads PRISM precedence (work in progress elsewhere).
+AMBIGUOUS = ("bmdp-mc check models/examples/robot_grid.prism "
+             "'Pmax=? [(!\"windy\" U \"goal\") | (F (\"safe\" & !\"windy\") & F \"goal\")]' --engine both")
+
+#: The examples on the warehouse abstraction, run in order by one slow test.
+WAREHOUSE: list[tuple[str, int, str | None]] = [
+    ("bmdp-mc abstract models/warehouse.json -o warehouse.npz [--density 750] [--triangles N] [--directions 8|16] "
+     "[--margin 0.0625] [--jobs J]", 0, None),
+    (f"bmdp-mc plan warehouse.npz --spec '{PHI_S}' -o phiS.npz", 0, None),
+    ("bmdp-mc plan warehouse.npz --spec 'F p9' --start 2,18 --json", 0, '"spec": "F p9"'),
+    ("bmdp-mc simulate warehouse.npz phiS.npz --runs 1000 --seed 0 [--policy optimistic] [--max-time 1000] [--json]",
+     0, "success      1000/1000"),
+]
+
+#: Files README's examples name that the repository does not hold.
+MODEL_PRISM = """mdp
+module m
+  s : [0..2] init 0;
+  [go] s=0 -> [0.4,0.6]:(s'=1) + [0.4,0.6]:(s'=2);
+  [stay] s>0 -> 1:(s'=s);
+endmodule
+label "a" = s=1;
+label "b" = s=2;
+"""
+BAD_JSON = {"name": "bad", "bounds": [0, 0, 10, 10], "obstacles": [[2, 2, 4, 4]],
+            "regions": {"F": [3, 3, 5, 5]}, "start": [3, 3]}
+
+
+def readme_examples() -> list[str]:
+    """Every ``bmdp-mc`` command line in README's fenced blocks (prompt and trailing comment removed;
+    lines of printed output such as ``bmdp-mc dfa: error: ...`` are not commands)."""
+    commands = []
+    for block in re.findall(r"^```[\w-]*\n(.*?)^```", README.read_text(), re.S | re.M):
+        for line in block.splitlines():
+            text = line.strip().removeprefix("$ ")
+            text = re.split(r"\s{2,}#", text)[0].strip()
+            if re.match(r"^bmdp-mc [\w-]+:", text):
+                continue  # an error message README prints
+            if text.startswith("bmdp-mc ") or re.search(r"(^|&& )\S*bmdp-mc\b", text):
+                commands.append(text)
+    return commands
+
+
+def readme_output(command: str) -> str:
+    """The lines README shows right after ``$ command`` in a console block (up to the next prompt or
+    the end of the block)."""
+    for block in re.findall(r"^```[\w-]*\n(.*?)^```", README.read_text(), re.S | re.M):
+        lines = block.splitlines()
+        for i, line in enumerate(lines):
+            if line.strip().removeprefix("$ ") == command:
+                shown = []
+                for following in lines[i + 1:]:
+                    if following.startswith("$ "):
+                        break
+                    shown.append(following)
+                return "\n".join(shown).strip("\n") + "\n"
+    raise AssertionError(f"README shows no output for {command}")
+
+
+def argv(command: str) -> list[str]:
+    """The arguments of ``bmdp-mc`` in ``command``: optional ``[...]`` parts and any pipeline after
+    the command dropped."""
+    lexer = shlex.shlex(re.sub(r"\s*\[--[^\]]*\]", "", command), posix=True, punctuation_chars="|")
+    lexer.whitespace_split = True
+    words = list(lexer)
+    words = words[: words.index("|")] if "|" in words else words
+    assert words[0] == "bmdp-mc"
+    return words[1:]
+
+
+@pytest.fixture
+def scratch(tmp_path, monkeypatch):
+    (tmp_path / "models").symlink_to(ROOT / "models", target_is_directory=True)
+    (tmp_path / "model.prism").write_text(MODEL_PRISM)
+    (tmp_path / "bad.json").write_text(json.dumps(BAD_JSON))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def run_example(command: str, status: int, expect: str | None, capsys) -> None:
+    assert main(argv(command)) == status, capsys.readouterr()
+    captured = capsys.readouterr()
+    if expect == "README":
+        shown = readme_output(command)
+        assert (captured.out if status == 0 else captured.err) == shown
+    elif expect is not None:
+        assert expect in captured.out + captured.err
+
+
+def test_every_example_is_classified():
+    found = readme_examples()
+    known = {*EXCLUDED, *CHEAP, AMBIGUOUS, *(c for c, _, _ in WAREHOUSE)}
+    assert sorted(set(found) - known) == [], "README has examples this test neither runs nor excludes"
+    assert sorted(known - set(found)) == [], "this test lists examples README no longer has"
+
+
+@pytest.mark.parametrize("command", sorted(CHEAP))
+def test_example(command, scratch, capsys):
+    status, expect = CHEAP[command]
+    run_example(command, status, expect, capsys)
+
+
+@pytest.mark.xfail(strict=True, reason="check refuses the formula as ambiguous until it reads PRISM precedence")
+def test_ambiguous_looking_ltl_example(scratch, capsys):
+    run_example(AMBIGUOUS, 0, "lower      0.7777777778", capsys)
+
+
+@pytest.mark.slow
+def test_warehouse_examples(scratch, capsys):
+    for command, status, expect in WAREHOUSE:
+        run_example(command, status, expect, capsys)
