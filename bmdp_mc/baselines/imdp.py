@@ -65,6 +65,7 @@ from ..ltl import to_dfa
 from ..mainjob import Context, Row
 from ..planning import letter_valuations
 from ..product import _dead_states
+from ..progress import activity
 from ..simulation import MAX_TIME, Automaton, Geometry, Outcome, simulate_closed_loop
 from ..triangulation import Triangulation, triangulate
 from ..workspace import Workspace, load_workspace
@@ -464,11 +465,12 @@ def main_job_rows(context: Context, specs: Mapping[str, str]) -> list[Row]:
     rows = []
     for name, spec in specs.items():
         context.log(f"imdp {name}: sampling for up to {seconds:g} s or density {context.density:g}")
-        policy = run_imdp(ws, spec, seconds=seconds, density=context.density, seed=context.seed,
-                          progress=sys.stderr.isatty())
+        with activity(f"imdp {name} sampling", expected=seconds):  # the time budget: a true ETA
+            policy = run_imdp(ws, spec, seconds=seconds, density=context.density, seed=context.seed)
         context.log(f"imdp {name}: {policy.num_points} samples ({policy.boundary} on the boundary) in "
                     f"{policy.seconds:.2f} s, stopped by {policy.stopped}; value {policy.start_value():.6g}")
-        summary = simulate_imdp(policy, triangulation=tri, runs=context.runs, seed=context.seed).summary()
+        with activity(f"imdp {name} simulate {context.runs} runs"):
+            summary = simulate_imdp(policy, triangulation=tri, runs=context.runs, seed=context.seed).summary()
         context.log(f"imdp {name}: success {summary['successes']}/{summary['runs']}, failures {summary['failures']}")
         rows.append(Row(
             method="imdp", spec=name, abstraction_seconds=None, policy_seconds=policy.seconds,

@@ -53,7 +53,7 @@ from scipy.spatial import cKDTree
 
 from ..abstraction.build import DEFAULT_DENSITY
 from ..errors import BmdpError, PropertyError
-from ..progress import progress_bar
+from ..progress import activity, progress_bar
 from ..imdp import IMDP
 from ..ltl import to_dfa
 from ..mainjob import Context, Row
@@ -363,10 +363,12 @@ def main_job_rows(context: Context, specs: Mapping[str, str]) -> list[Row]:
     tri = triangulate(ws, triangles=context.triangles)  # the abstraction's: the same robot tracking
     rows = []
     for name, spec in specs.items():
-        plan = plan_smr(roadmap, spec)
+        with activity(f"smr {name} plan"):
+            plan = plan_smr(roadmap, spec)
         context.log(f"smr {name}: planned in {plan.policy_seconds:.2f} s, {plan.product.num_states} product "
                     f"states, value {plan.value:.6g}")
-        summary = simulate_smr(plan, triangulation=tri, runs=context.runs, seed=context.seed).summary()
+        with activity(f"smr {name} simulate {context.runs} runs"):
+            summary = simulate_smr(plan, triangulation=tri, runs=context.runs, seed=context.seed).summary()
         context.log(f"smr {name}: success {summary['successes']}/{summary['runs']}, failures {summary['failures']}")
         rows.append(Row(
             method="smr", spec=name, abstraction_seconds=roadmap.seconds, policy_seconds=plan.policy_seconds,
