@@ -288,7 +288,7 @@ def format_range(lower: float | None, upper: float | None) -> str:
 def format_summary(rows: list[Row]) -> str:
     """The rows as an aligned plain-text table with units, and what its columns mean."""
     header = ("method", "task", "abstraction", "policy", "runs", "success rate", "95% interval",
-              "pessimistic [lower, upper]", "optimistic [lower, upper]")
+              "pessimistic", "optimistic")
     body = []
     for r in rows:
         opt = r.extra.get("optimistic")
@@ -315,8 +315,9 @@ def format_summary(rows: list[Row]) -> str:
         "  computing both policies (DFA, product, solves; median of the repeats).",
         "success rate: fraction of the simulated runs of the executed policy that satisfied the task, with its",
         "  95% Wilson interval.",
-        "[lower, upper]: probability of satisfying the task from the start under that fixed policy, nature",
-        "  choosing the interval probabilities against it / for it (smr: its point MDP's value; imdp: none).",
+        "pessimistic, optimistic: [lower, upper], the probability of satisfying the task from the start under",
+        "  that policy, nature choosing the interval probabilities against it / for it (smr: its point MDP's",
+        "  value; imdp: none).",
     ]
     return "\n".join(lines)
 

@@ -133,3 +133,15 @@ def test_svg_files_are_reproducible(two_rooms, tmp_path):
     a = plot_route(abstraction.workspace, view, tmp_path / "a.svg").read_bytes()
     b = plot_route(abstraction.workspace, view, tmp_path / "b.svg").read_bytes()
     assert a == b
+
+
+def test_route_figure_draws_the_views_segments(two_rooms, tmp_path):
+    import dataclasses
+
+    abstraction, result = two_rooms
+    view = plan_view(result, "seq")
+    tri = abstraction.triangulation
+    edges = np.stack([tri.vertices[tri.triangles[:3, 0]], tri.vertices[tri.triangles[:3, 1]]], axis=1)  # (3, 2, 2)
+    svg = _svg_text(plot_route(abstraction.workspace, dataclasses.replace(view, segments=edges), tmp_path / "s.svg"))
+    assert "segment" in svg
+    assert "segment" not in _svg_text(plot_route(abstraction.workspace, view, tmp_path / "n.svg"))
