@@ -37,6 +37,7 @@ body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; 
 h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 2em; border-bottom: 1px solid #ccc; }
 table { border-collapse: collapse; margin: 1em 0; font-size: 0.92em; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+td { white-space: nowrap; } td.wrap { white-space: normal; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 code, pre { font-family: ui-monospace, monospace; font-size: 0.9em; }
 pre { background: #f5f5f5; padding: 0.6em; overflow-x: auto; white-space: pre-wrap; }
@@ -111,7 +112,7 @@ def render_report(out: str | Path, results: dict[str, Any]) -> str:
     title = f"bmdp-mc run: {results.get('workspace_name', Path(str(results.get('workspace', ''))).stem)}"
     stages = results.get("stages", [])
     stage_rows = "\n".join(f'<tr><td>{_e(s["name"])}</td><td class="num">{s["seconds"]:.3f}</td>'
-                           f'<td>{_e(s.get("detail", ""))}</td></tr>' for s in stages)
+                           f'<td class="wrap">{_e(s.get("detail", ""))}</td></tr>' for s in stages)
     version_rows = "\n".join(f"<tr><td>{_e(k)}</td><td>{_e(v)}</td></tr>"
                              for k, v in results.get("versions", {}).items())
     triangles = results.get("triangles")
@@ -126,6 +127,9 @@ def render_report(out: str | Path, results: dict[str, Any]) -> str:
 </head>
 <body>
 <h1>{_e(title)}</h1>
+<p>For each task below, bmdp-mc planned on a bounded-parameter MDP abstraction of the map
+the pessimistic policy, which maximises the probability of the task however the interval
+probabilities are resolved, and simulated the continuous robot executing it from the start (the star).</p>
 <p>Workspace <code>{_e(results.get('workspace', ''))}</code>; {_e(settings)}; finished {_e(results.get('finished', '?'))},
 {_e(f"{results.get('seconds', 0.0):.1f}")} s in all.</p>
 <h2>Results</h2>

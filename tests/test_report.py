@@ -136,7 +136,6 @@ def _chromium() -> str | None:
 @pytest.mark.skipif(_chromium() is None, reason="headless Chromium is not installed")
 def test_report_renders_in_headless_chromium(out, tmp_path):
     import matplotlib.image as mpimg
-    import numpy as np
 
     def coloured_pixels(page: Path) -> float:
         shot = tmp_path / f"{page.parent.name}.png"
