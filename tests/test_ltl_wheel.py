@@ -1,4 +1,5 @@
-"""The grammar ships inside the wheel, and a non-editable install parses formulas with it."""
+"""The grammar and the bundled warehouse ship inside the wheel, and a non-editable install parses
+formulas with the grammar and finds the warehouse from any directory."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def test_wheel_contains_grammar_and_installed_copy_uses_it(tmp_path):
     src.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
-    for name in ("bmdp_mc", "grammars"):
+    for name in ("bmdp_mc", "grammars", "models"):
         shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     wheel = _build_wheel(src, tmp_path / "dist")
 
@@ -41,18 +42,21 @@ def test_wheel_contains_grammar_and_installed_copy_uses_it(tmp_path):
         shipped = archive.read("bmdp_mc/grammars/cosafe_ltl.lark")
         archive.extractall(tmp_path / "site")
     assert shipped == (ROOT / "grammars" / "cosafe_ltl.lark").read_bytes()
+    assert "bmdp_mc/models/warehouse.json" in names
 
     probe = (
         "import importlib.resources, bmdp_mc.ltl as ltl\n"
         "grammar = importlib.resources.files('bmdp_mc.grammars').joinpath('cosafe_ltl.lark')\n"
         "print(ltl.__file__); print(grammar)\n"
         "print(ltl.to_dfa('(!p9 U (p1|p3)) & (!p9 U (p2|p4)) & (!p9 U (p5|p6|p7|p8)) & F p9').num_states)\n"
+        "from bmdp_mc.mainjob import DEFAULT_WORKSPACE; from bmdp_mc.workspace import load_workspace\n"
+        "print(DEFAULT_WORKSPACE); print(load_workspace(DEFAULT_WORKSPACE).name)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
     done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True,
                           check=False)
     assert done.returncode == 0, done.stderr
-    module, grammar, states = done.stdout.splitlines()
+    module, grammar, states, warehouse, name = done.stdout.splitlines()
     site = str(tmp_path / "site")
-    assert module.startswith(site) and grammar.startswith(site)
-    assert states == "10"
+    assert module.startswith(site) and grammar.startswith(site) and warehouse.startswith(site)
+    assert states == "10" and name == "warehouse"
