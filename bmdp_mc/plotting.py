@@ -106,7 +106,8 @@ def draw_workspace(ax: Any, ws: Workspace, *, names: bool = True, start: bool = 
             ax.text(x, y, name, ha="center", va="center", fontsize=8, fontweight="bold", zorder=zorder + 6,
                     bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     if start:
-        ax.plot(*ws.start, marker="*", markersize=14, color="gold", markeredgecolor="black", zorder=zorder + 7)
+        ax.plot(*ws.start, marker="*", markersize=15, color="gold", markeredgecolor="black", markeredgewidth=1.5,
+                zorder=zorder + 7)
 
 
 def map_legend_handles(ws: Workspace, *, tint: bool = True) -> list[Any]:
