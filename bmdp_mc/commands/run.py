@@ -35,8 +35,11 @@ def register(subparsers) -> None:
     """Add the ``run`` sub-command."""
     from ..plotting import FIGURE_FORMATS
 
-    p = subparsers.add_parser("run", help="the main job: warehouse, phiG and phiS, table and plots",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser(
+        "run", help="the main job: warehouse, phiG and phiS, table, figures and report",
+        description="The main job: the abstraction (cached in OUT/cache), the tasks phiG and phiS, both policies, "
+        "simulated runs of the pessimistic policy, a table on stdout (stage lines with their times on stderr), "
+        "the figures, results.json and OUT/report.html.")
     p.add_argument("--workspace", metavar="JSON",
                    help="map (default: the warehouse bundled with the package, models/warehouse.json)")
     p.add_argument("--runs", type=_positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
