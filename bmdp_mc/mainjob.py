@@ -276,7 +276,10 @@ def format_probability(v: float) -> str:
         return f"{v:g}"
     if 1e-3 <= v < 1.0:
         text = f"{v:.4f}"
-        return text if float(text) not in (0.0, 1.0) else f"{v:.10g}"
+        digits = 6
+        while float(text) in (0.0, 1.0):  # as many digits as it takes to stay below 1
+            text, digits = f"{v:.{digits}g}", digits + 2
+        return text
     return f"{v:.3g}"
 
 

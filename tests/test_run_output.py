@@ -161,3 +161,32 @@ def test_package_build_ships_the_warehouse(tmp_path):
     assert (lib / "bmdp_mc/models/warehouse.json").read_bytes() == (ROOT / "models/warehouse.json").read_bytes()
     assert (lib / "bmdp_mc/grammars/cosafe_ltl.lark").is_file()
     assert sorted(p.name for p in (lib / "bmdp_mc/models").iterdir() if p.suffix != ".py") == ["warehouse.json"]
+
+
+def test_summary_of_baseline_rows_and_probabilities_never_rounded_to_0_or_1(tmp_path):
+    from bmdp_mc.mainjob import Row, format_probability, format_summary
+    from bmdp_mc.report import render_report
+
+    rows = [
+        Row("bmdp", "phiG", 10.0, 0.05, 1.0, 3.98e-41, 1.0,
+            extra={"runs": 1000, "ci95": [0.9962, 1.0], "optimistic": {"lower": 0.0, "upper": 1.0}}),
+        Row("smr", "phiG", 58.8, 34.0, 0.931, 0.99999999987, 0.99999999987, extra={"runs": 1000, "ci95": [0.91, 0.95]}),
+        Row("imdp", "phiG", None, 60.07, 1.0, None, None, extra={"runs": 1000, "ci95": [0.9962, 1.0]}),
+    ]
+    lines = format_summary(rows).splitlines()
+    table = lines[:5]
+    assert len({len(line.rstrip()) for line in table[:2]}) == 1  # header as wide as its rule
+    starts = [m.start() for m in re.finditer(r"-+", table[1])]
+    for line in table[2:]:
+        cells = re.split(r"\s{2,}", line.strip())
+        assert len(cells) == 9 and line.index(cells[1]) == starts[1]
+    smr = re.split(r"\s{2,}", table[3].strip())
+    assert smr[7] == "[0.9999999999, 0.9999999999]" and smr[8] == "-"  # not "[1, 1]"
+    imdp = re.split(r"\s{2,}", table[4].strip())
+    assert imdp[2] == "-" and imdp[7] == "-" and imdp[8] == "-"
+    assert [format_probability(v) for v in (0.0, 1.0, 0.97312, 3.98e-41, 0.99999, 1e-4)] == \
+        ["0", "1", "0.9731", "3.98e-41", "0.99999", "0.0001"]
+    for v in (1 - 1e-12, 1 - 2 ** -52, 0.9995, 0.00100001):
+        assert 0.0 < float(format_probability(v)) < 1.0
+    page = render_report(tmp_path, {"rows": [r.to_json() for r in rows], "specs": {"phiG": "F p9"}})
+    assert "<img" not in page and "[0.9999999999, 0.9999999999]" in page
