@@ -202,7 +202,7 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
         r = result.pessimistic
         context.stage(f"{name} plan", policy_seconds,
                       f"median of {PLAN_REPEATS}; {result.product.num_states} product states; "
-                      f"pessimistic [{r['lower']:.3g}, {r['upper']:.3g}] at the start")
+                      f"pessimistic {format_range(r['lower'], r['upper'])} at the start")
         t0 = time.perf_counter()
         # seed + index: independent samples per spec (the specs' routes may coincide)
         with activity(f"{name} simulate {context.runs} runs", expected=took.get("simulate")):
