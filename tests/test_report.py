@@ -116,16 +116,6 @@ def test_report_errors_are_one_line(out, tmp_path, capsys):
     assert "results.json" in capsys.readouterr().err
 
 
-def test_svg_figures_are_referenced(tmp_path):
-    out = tmp_path / "svg"
-    run_main_job(CORRIDOR, out=out, runs=2, seed=0, density=200, triangles=40, jobs=1, specs={"reach": "F goal"},
-                 figure_format="svg")
-    page = parse(out / "report.html")
-    assert [Path(img["src"]).suffix for img in page.images] == [".svg"] * 3
-    for img in page.images:
-        assert (out / img["src"]).read_text().lstrip().startswith("<?xml")
-
-
 def _chromium() -> str | None:
     for name in ("chromium", "chromium-browser", "google-chrome", "chrome"):
         if shutil.which(name):

@@ -59,8 +59,10 @@ def test_run_prints_an_aligned_table_stage_lines_and_where_it_wrote(corridor_spe
     assert saved["command"][:2] == ["bmdp-mc", "run"] and "--workspace" in saved["command"]
 
 
-def test_run_json_is_one_line_and_matches_results_json(corridor_specs, tmp_path, capsys):
-    assert main(["run", *ARGS, "--out", str(tmp_path), "--json"]) == 0
+def test_run_json_is_one_line_and_svg_figures_are_in_the_report(corridor_specs, tmp_path, capsys):
+    from test_report import parse
+
+    assert main(["run", *ARGS, "--out", str(tmp_path), "--format", "svg", "--json"]) == 0
     out = capsys.readouterr().out
     assert out.count("\n") == 1 and out.endswith("\n")
     rows = json.loads(out)["rows"]
@@ -68,13 +70,12 @@ def test_run_json_is_one_line_and_matches_results_json(corridor_specs, tmp_path,
     for key in ("method", "spec", "abstraction_seconds", "policy_seconds", "success_rate", "lower", "upper",
                 "ci95", "runs", "figures"):
         assert key in rows[0]
-
-
-def test_run_svg_format(corridor_specs, tmp_path, capsys):
-    assert main(["run", *ARGS, "--out", str(tmp_path), "--format", "svg", "--json"]) == 0
-    figures = json.loads(capsys.readouterr().out)["rows"][0]["figures"]
+    figures = rows[0]["figures"]
     assert sorted(figures.values()) == ["reach_route.svg", "reach_trajectories.svg", "reach_values.svg"]
-    assert all((tmp_path / f).is_file() for f in figures.values())
+    page = parse(tmp_path / "report.html")
+    assert sorted(img["src"] for img in page.images) == sorted(figures.values())
+    for name in figures.values():
+        assert (tmp_path / name).read_text().lstrip().startswith("<?xml")
     with pytest.raises(SystemExit) as exc:  # a usage error: argparse's exit 2
         main(["run", *ARGS, "--out", str(tmp_path), "--format", "gif"])
     assert exc.value.code == 2
