@@ -8,35 +8,54 @@ Roadmap (:func:`build_roadmap`)
   ``failure`` state (index ``n``).
 * **Controls**: :data:`DIRECTIONS` unit directions (E, NE, N, ..., SE) at speed ``umax``, each held for
   ``hold`` = 100 ms.
-* **Transitions**: ``samples`` Monte Carlo runs of ``dx = u dt + sigma dW`` per (state, control). The
-  end point goes to its nearest sampled state (scipy's cKDTree), or to ``failure`` when the path touched
-  an obstacle or left the bounds. Paths are checked in sub-steps of the simulator's step
-  :data:`~bmdp_mc.simulation.DT` (5 ms, 20 per hold), each sub-segment tested against the free-space
-  boundary (touching counts, as in the simulator). A path all of whose sub-step points stay closer to its
-  start than the start's distance to the boundary cannot touch it and is not tested. States farther
-  than ``umax * hold + TAIL * sigma * sqrt(hold)`` from the boundary are not sub-stepped: their end
-  point is drawn exactly (Gaussian); the probability that a path from there touches the boundary is
-  below ``4 exp(-TAIL**2 / 4)`` < 1e-15 (the reflection bound for the Brownian part).
-* **Model**: a point MDP in the :class:`~bmdp_mc.imdp.IMDP` class, ``lower == upper`` = the empirical
-  frequencies (duplicate end states merged); labels: each region's name on the sampled states inside it
-  (:meth:`Workspace.region_of`), and ``failure``. Results are reproducible for a given ``seed`` (every
-  batch of :data:`BATCH` states draws from its own stream).
+* **Failure probability** of a (state, control): the probability that the continuous path of
+  ``dx = u dt + sigma dW`` over the hold touches the free-space boundary, computed in closed form
+  rather than sampled. For each boundary edge within ``umax * hold + TAIL * sigma * sqrt(hold)`` of the
+  state, the half-plane bounded by the line through the edge's nearest point ``b``, normal to
+  ``x0 - b``, contains the edge; a path touches the edge only if it enters that half-plane, which a
+  Brownian motion with drift does with probability
+  ``Phi((-d - mu T) / (sigma sqrt T)) + exp(-2 mu d / sigma^2) Phi((-d + mu T) / (sigma sqrt T))``
+  (``d = |x0 - b|``, ``mu`` the control's component along the normal, ``T = hold``). The failure
+  probability is the sum over those edges (at most 1): exact at a straight wall, an upper bound near
+  corners and where several edges are near. Edges farther away are reached with probability below
+  1e-15 and are left out, as are sums below :data:`NEGLIGIBLE`.
+* **Where the survivors go**: ``samples`` end points drawn exactly from the Gaussian
+  ``N(x0 + u T, sigma^2 T I)``, each weighted by its probability of not touching: the product over the
+  near edges of ``1 - exp(-2 d0 d1 / (sigma^2 T))`` (the Brownian-bridge crossing probability of the
+  half-plane given both end points, 1 when the end point is inside it). The survival probability is
+  shared among the end points' nearest sampled states (scipy's cKDTree) in proportion to these weights
+  (duplicate end states merged). When every end point of a (state, control) has weight 0 its whole
+  mass goes to ``failure``.
+* **Storage**: CSR over the ``n * k`` choices (state ``s``, control ``a`` is choice ``s * k + a``), int32
+  successors and float64 probabilities; :attr:`Roadmap.mdp` gives the same MDP as an
+  :class:`~bmdp_mc.imdp.IMDP` (labels: each region's name on the sampled states inside it, and
+  ``failure``) on demand. Results are reproducible for a given ``seed`` (every batch of :data:`BATCH`
+  states draws from its own stream).
 
-Policy (:func:`plan_smr`) and simulation (:func:`simulate_smr`)
----------------------------------------------------------------
-The product with the spec's DFA (:func:`~bmdp_mc.product.build_product`, the roadmap's initial state is
-the sampled state nearest the start) solved for maximal reachability of acceptance by the native solver;
-the SMR's value at the start is that of the initial product state (lower == upper).
+Policy (:func:`plan_smr`)
+-------------------------
+The product of the roadmap with the spec's DFA reads the label of the state entered (the initial
+product state is ``(s0, delta(z0, L(s0)))``, ``s0`` the sampled state nearest the start) and is solved
+for maximal reachability of acceptance, without being built as a whole: the DFA's states are grouped
+into strongly connected components (of the DFA restricted to the region letters) and solved one
+component at a time, the components nearest acceptance first. The block of a component ``C`` is the
+roadmap over ``C``: a transition into ``(s', z')`` with ``z'`` outside ``C`` has a known value
+``V(s', z')`` and becomes two branches, to an absorbing ``win`` with probability ``p V`` and to ``lose``
+with ``p (1 - V)`` (``failure`` goes to ``lose``); the block's maximal probability of ``win``
+(:func:`~bmdp_mc.solvers.ivi.solve_reachability`, exact qualitative analysis and a policy that attains
+its value) is the product's value on ``C``. Only one block is held at a time (for phiG and phiS every
+component is a single DFA state, so a block is the size of the roadmap). Values and actions are
+computed for every pair ``(s, z)``; the number of pairs reachable from the initial product state is
+reported as ``product_states``.
 
+Simulation (:func:`simulate_smr`)
+---------------------------------
 The continuous robot is simulated by the main job's simulator
 (:func:`~bmdp_mc.simulation.simulate_closed_loop`, same Euler-Maruyama step, failure and time-out
 rules) with the same DFA rule as the BMDP runs: the DFA reads the region the robot actually enters
 (the triangulation conforms to the regions), so success means the same for every method. The control
 at the start of each 100 ms hold (the roadmap's ``hold``; the simulator keeps it for the whole period) is
-the SMR action of the nearest sampled state ``s`` for which the product state ``(s, z)`` with the run's
-current DFA state ``z`` exists and is not absorbing (almost always simply the nearest sampled state; the
-exception is a robot within half a sample spacing of a region's edge whose nearest sample lies on the
-other side).
+the SMR action of the nearest sampled state ``s`` in the run's current DFA state ``z``.
 """
 
 from __future__ import annotations
@@ -45,21 +64,23 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable, Mapping
 
 import numpy as np
-import shapely
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
+from scipy.special import log_ndtr, ndtr, ndtri_exp
 
 from ..abstraction.build import DEFAULT_DENSITY
 from ..errors import BmdpError, PropertyError
-from ..progress import progress_bar
 from ..imdp import IMDP
 from ..ltl import to_dfa
 from ..mainjob import Context, Row
 from ..planning import letter_valuations
-from ..product import Product, _dead_states, build_product
-from ..simulation import DT, Automaton, Geometry, Outcome, simulate_closed_loop
+from ..progress import progress_bar
+from ..simulation import Automaton, Geometry, Outcome, simulate_closed_loop
 from ..solvers.ivi import solve_reachability
 from ..triangulation import Triangulation, triangulate
 from ..workspace import Workspace, load_workspace
@@ -71,11 +92,13 @@ __all__ = [
     "DIRECTIONS",
     "BATCH",
     "TAIL",
+    "NEGLIGIBLE",
     "SmrError",
     "Roadmap",
     "SmrPlan",
     "SmrController",
     "build_roadmap",
+    "crossing_probability",
     "plan_smr",
     "simulate_smr",
     "main_job_rows",
@@ -89,8 +112,10 @@ HOLD = 0.1
 DIRECTIONS: tuple[str, ...] = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
 #: Sampled states per Monte Carlo batch (each batch has its own random stream).
 BATCH = 2048
-#: States farther than ``umax * hold + TAIL * sigma * sqrt(hold)`` from the boundary are not sub-stepped.
+#: Edges farther than ``umax * hold + TAIL * sigma * sqrt(hold)`` from a state are not considered.
 TAIL = 12.0
+#: Failure probabilities of a (state, control) below this are taken as 0.
+NEGLIGIBLE = 1e-15
 _FAILURE_ACTION = "stay"
 
 
@@ -101,12 +126,18 @@ class SmrError(BmdpError, ValueError):
 @dataclass(frozen=True, eq=False)
 class Roadmap:
     """A stochastic motion roadmap: ``points`` (n, 2) sampled states, their ``region`` index (-1: none),
-    and the point MDP ``mdp`` over states ``0..n-1`` plus ``failure`` = n; ``seconds``: build time."""
+    and the point MDP over states ``0..n-1`` plus ``failure`` = n in CSR form: choice ``s * k + a``
+    (``k`` = len(:data:`DIRECTIONS`)) has the branches ``branch_offsets[c]:branch_offsets[c + 1]`` of
+    ``successors`` (int32, ascending) and ``probabilities``; ``initial``: the sampled state nearest the
+    start; ``seconds``: build time."""
 
     workspace: Workspace
     points: np.ndarray
     region: np.ndarray
-    mdp: IMDP
+    branch_offsets: np.ndarray
+    successors: np.ndarray
+    probabilities: np.ndarray
+    initial: int
     options: dict
     seconds: float
 
@@ -120,8 +151,45 @@ class Roadmap:
         """Index of the absorbing failure state."""
         return len(self.points)
 
+    @property
+    def num_transitions(self) -> int:
+        """Branches of the point MDP (the failure state's self-loop included)."""
+        return len(self.successors) + 1
+
+    @cached_property
+    def mdp(self) -> IMDP:
+        """The roadmap as a point :class:`~bmdp_mc.imdp.IMDP`: the sampled states' choices in
+        :data:`DIRECTIONS` order, one ``stay`` self-loop at ``failure``; labels: the regions and ``failure``."""
+        n, k = self.num_points, len(DIRECTIONS)
+        m = n * k
+        ws = self.workspace
+        labels = {name: np.append(self.region == i, False) for i, name in enumerate(ws.region_names)}
+        labels["failure"] = np.arange(n + 1) == n
+        prob = np.append(self.probabilities, 1.0)
+        return IMDP(
+            choice_offsets=np.append(np.arange(0, m + 1, k), m + 1),
+            branch_offsets=np.append(self.branch_offsets, len(self.successors) + 1),
+            successors=np.append(self.successors, n),
+            lower=prob,
+            upper=prob,
+            action_names=DIRECTIONS + (_FAILURE_ACTION,),
+            choice_actions=np.append(np.tile(np.arange(k), n), k),
+            labels=labels,
+            initial=self.initial,
+        )
+
 
 # ---------------------------------------------------------------------------------------- roadmap
+def crossing_probability(distance: np.ndarray, drift: np.ndarray, sigma: float, hold: float) -> np.ndarray:
+    """Probability that ``d + drift * t + sigma W_t`` reaches 0 for some ``t <= hold`` (``distance`` d > 0,
+    ``drift`` positive away from 0): the first-passage law of a Brownian motion with drift."""
+    d, mu = np.asarray(distance, dtype=float), np.asarray(drift, dtype=float)
+    scale = sigma * math.sqrt(hold)
+    direct = ndtr((-d - mu * hold) / scale)
+    reflected = np.exp(-2.0 * mu * d / (sigma * sigma) + log_ndtr((-d + mu * hold) / scale))
+    return np.minimum(direct + reflected, 1.0)
+
+
 def build_roadmap(
     workspace: Workspace | str,
     *,
@@ -149,50 +217,33 @@ def build_roadmap(
     n, k = len(points), len(DIRECTIONS)
     tree = cKDTree(points)
     dynamics = _Dynamics(ws, hold, samples)
-    distance = shapely.distance(dynamics.boundary, shapely.points(points))
     total = -(-n // BATCH)
-    keys, counts = [], []
+    keys, weights = [], []
     for b, lo in enumerate(range(0, n, BATCH)):
-        end, failed = dynamics.end_points(points[lo:lo + BATCH], distance[lo:lo + BATCH],
-                                          np.random.default_rng([seed, 1, b]))
-        succ = np.full(failed.shape, n, dtype=np.int64)
-        succ[~failed] = tree.query(end[~failed], workers=workers)[1]
-        choice = lo * k + np.arange(failed.size) // samples  # global (state, control) index of each run
-        key, c = np.unique(choice * (n + 1) + succ, return_counts=True)
+        x0 = points[lo:lo + BATCH]
+        end, share, fail = dynamics.transitions(x0, np.random.default_rng([seed, 1, b]))
+        kept = share > 0
+        choice = lo * k + np.arange(share.size) // samples  # global (state, control) index of each sample
+        succ = tree.query(end[kept], workers=workers)[1]
+        failing = np.flatnonzero(fail > 0)
+        key = np.concatenate([choice[kept] * (n + 1) + succ, (lo * k + failing) * (n + 1) + n])
+        key, inverse = np.unique(key, return_inverse=True)
         keys.append(key)
-        counts.append(c)
+        weights.append(np.minimum(np.bincount(inverse.reshape(-1), np.concatenate([share[kept], fail[failing]]),
+                                              minlength=len(key)), 1.0))  # rounding
         if report:
             report(b + 1, total)
-    key, c = np.concatenate(keys), np.concatenate(counts)
+    key = np.concatenate(keys)
+    del keys
+    branch_offsets = np.zeros(n * k + 1, dtype=np.int64)
+    np.cumsum(np.bincount(key // (n + 1), minlength=n * k), out=branch_offsets[1:])
+    successors = (key % (n + 1)).astype(np.int32)
+    del key
     region = ws.region_of(points)
     start = int(tree.query(np.asarray(ws.start, dtype=float))[1])
-    mdp = _assemble(n, key // (n + 1), key % (n + 1), c / samples, region, ws.region_names, start)
-    options = {"density": float(density), "samples": int(samples), "hold": float(hold), "seed": int(seed),
-               "substeps": dynamics.substeps}
-    return Roadmap(ws, points, region, mdp, options, time.perf_counter() - started)
-
-
-def _assemble(n: int, choice: np.ndarray, succ: np.ndarray, prob: np.ndarray, region: np.ndarray,
-              names: list[str], initial: int) -> IMDP:
-    """The point MDP: ``k`` choices per sampled state from the sorted (choice, successor, probability)
-    branches, one ``stay`` self-loop at the failure state ``n``."""
-    k = len(DIRECTIONS)
-    m = n * k
-    per_choice = np.bincount(choice, minlength=m)
-    branch_offsets = np.concatenate([[0], np.cumsum(per_choice), [len(succ) + 1]])
-    labels = {name: np.append(region == i, False) for i, name in enumerate(names)}
-    labels["failure"] = np.arange(n + 1) == n
-    return IMDP(
-        choice_offsets=np.append(np.arange(0, m + 1, k), m + 1),
-        branch_offsets=branch_offsets,
-        successors=np.append(succ, n),
-        lower=np.append(prob, 1.0),
-        upper=np.append(prob, 1.0),
-        action_names=DIRECTIONS + (_FAILURE_ACTION,),
-        choice_actions=np.append(np.tile(np.arange(k), n), k),
-        labels=labels,
-        initial=initial,
-    )
+    options = {"density": float(density), "samples": int(samples), "hold": float(hold), "seed": int(seed)}
+    return Roadmap(ws, points, region, branch_offsets, successors, np.concatenate(weights), start, options,
+                   time.perf_counter() - started)
 
 
 def _sample_free(ws: Workspace, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -210,71 +261,109 @@ def _sample_free(ws: Workspace, count: int, rng: np.random.Generator) -> np.ndar
     return p[np.lexsort((p[:, 0], np.floor((p[:, 1] - y0) / 0.5)))]
 
 
+def _boundary_edges(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
+    """Start points and vectors (e, 2) of the free-space boundary's edges (zero-length ones dropped)."""
+    import shapely
+
+    starts, vectors = [], []
+    for part in shapely.get_parts(ws.free.boundary):
+        c = shapely.get_coordinates(part)
+        starts.append(c[:-1])
+        vectors.append(np.diff(c, axis=0))
+    a, v = np.concatenate(starts), np.concatenate(vectors)
+    keep = (v ** 2).sum(axis=1) > 0
+    return a[keep], v[keep]
+
+
 class _Dynamics:
-    """Monte Carlo of ``dx = u dt + sigma dW`` over one hold, for the roadmap's controls."""
+    """One hold of ``dx = u dt + sigma dW`` under the roadmap's controls near the free-space boundary."""
 
     def __init__(self, ws: Workspace, hold: float, samples: int) -> None:
         self.sigma, self.umax, self.hold, self.samples = float(ws.robot.sigma), float(ws.robot.umax), hold, samples
-        self.substeps = max(1, int(math.ceil(hold / DT - 1e-9)))
         self.controls = _controls(self.umax)
-        self.boundary = ws.free.boundary
-        shapely.prepare(self.boundary)
-        self.safe = self.umax * hold + TAIL * self.sigma * math.sqrt(hold)
+        self.edge_start, self.edge_vector = _boundary_edges(ws)
+        self.reach = self.umax * hold + TAIL * self.sigma * math.sqrt(hold)
 
-    def end_points(self, x0: np.ndarray, distance: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """End points (B * k * samples, 2) in (state, control, sample) order and whether each path
-        touched the free-space boundary."""
-        B, k, m = len(x0), len(self.controls), self.samples
-        drift = np.broadcast_to(self.controls[None, :, None, :] * self.hold, (B, k, m, 2))
-        end = x0[:, None, None, :] + drift + self.sigma * math.sqrt(self.hold) * rng.standard_normal((B, k, m, 2))
-        failed = np.zeros((B, k, m), dtype=bool)
-        near = np.flatnonzero(distance <= self.safe)
-        if near.size:
-            path = self._paths(x0[near], rng)  # (b, k, m, K, 2)
-            end[near] = path[..., -1, :]
-            failed[near] = self._touches(x0[near], distance[near], path)
-        return end.reshape(-1, 2), failed.reshape(-1)
+    def transitions(self, x0: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For B states: end points (B * k * samples, 2) in (state, control, sample) order, each sample's
+        probability mass (its share of the survival probability), and the failure probability (B * k,)."""
+        B, k, m, T = len(x0), len(self.controls), self.samples, self.hold
+        scale = self.sigma * math.sqrt(T)
+        end = x0[:, None, None, :] + (self.controls * T)[None, :, None, :] + scale * rng.standard_normal((B, k, m, 2))
+        fail = np.zeros((B, k))
+        alive = np.ones((B, k, m))
+        state, foot, normal, dist = self._near_edges(x0)
+        if state.size:
+            drift = normal @ self.controls.T  # (P, k): control component away from the edge
+            np.add.at(fail, state, crossing_probability(dist[:, None], drift, self.sigma, T))
+            first = np.flatnonzero(np.r_[True, state[1:] != state[:-1]])
+            closest = np.lexsort((dist, state))[first]  # each state's nearest edge
+            self._truncate(end, x0, state[closest], foot[closest], normal[closest], rng)
+            d1 = np.einsum("pkmd,pd->pkm", end[state] - foot[:, None, None, :], normal)
+            with np.errstate(over="ignore", under="ignore"):
+                survive = np.where(d1 > 0, -np.expm1(-2.0 * dist[:, None, None] * np.maximum(d1, 0.0) / scale ** 2), 0.0)
+            alive[state[first]] = np.multiply.reduceat(survive, first, axis=0)
+        fail[fail < NEGLIGIBLE] = 0.0
+        np.minimum(fail, 1.0, out=fail)
+        total = alive.sum(axis=2)
+        lost = total <= 0
+        fail[lost] = 1.0
+        share = np.where(lost[..., None], 0.0, alive * ((1.0 - fail) / np.where(lost, 1.0, total))[..., None])
+        return end.reshape(-1, 2), share.reshape(-1), fail.reshape(-1)
 
-    def _paths(self, x0: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Sub-step points of ``samples`` paths per control from each start (start not included)."""
-        B, k, m, K = len(x0), len(self.controls), self.samples, self.substeps
-        dt = self.hold / K
-        steps = self.sigma * math.sqrt(dt) * rng.standard_normal((B, k, m, K, 2))
-        steps += (self.controls * dt)[None, :, None, None, :]
-        return x0[:, None, None, None, :] + np.cumsum(steps, axis=3)
+    def _truncate(self, end: np.ndarray, x0: np.ndarray, state: np.ndarray, foot: np.ndarray, normal: np.ndarray,
+                  rng: np.random.Generator) -> None:
+        """Redraw, in place, the component along ``normal`` of the end points of ``state`` from the
+        Gaussian conditioned on the free side of the line through ``foot`` (inverse-CDF sampling)."""
+        T = self.hold
+        scale = self.sigma * math.sqrt(T)
+        mean = ((x0[state] - foot) * normal).sum(axis=1)[:, None] + T * (normal @ self.controls.T)  # (G, k)
+        old = np.einsum("gkmd,gd->gkm", end[state] - foot[:, None, None, :], normal)
+        u = 1.0 - rng.random(old.shape)  # in (0, 1]
+        new = mean[..., None] - scale * ndtri_exp(np.log(u) + log_ndtr(mean / scale)[..., None])
+        end[state] += (new - old)[..., None] * normal[:, None, None, :]
 
-    def _touches(self, x0: np.ndarray, distance: np.ndarray, path: np.ndarray) -> np.ndarray:
-        """(b, k, m) whether each sub-stepped path touches the boundary (touching counts)."""
-        B, k, m, K, _ = path.shape
-        reach = np.sqrt(((path - x0[:, None, None, None, :]) ** 2).sum(axis=-1)).max(axis=-1)
-        maybe = np.flatnonzero(reach.reshape(-1) >= np.repeat(distance, k * m))
-        out = np.zeros(B * k * m, dtype=bool)
-        if maybe.size:
-            starts = np.repeat(x0, k * m, axis=0)[maybe]
-            lines = np.concatenate([starts[:, None, :], path.reshape(-1, K, 2)[maybe]], axis=1)
-            out[maybe] = shapely.intersects(self.boundary, shapely.linestrings(lines))
-        return out.reshape(B, k, m)
+    def _near_edges(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(state, nearest edge point, unit normal towards the state, distance) of every (state, edge)
+        pair within reach, sorted by state; an edge end point shared by two edges counts once."""
+        a, v = self.edge_start, self.edge_vector
+        t = np.clip(np.einsum("bed,ed->be", x0[:, None, :] - a[None], v) / (v ** 2).sum(axis=1), 0.0, 1.0)
+        foot = a[None] + t[..., None] * v[None]  # (B, e, 2)
+        gap = x0[:, None, :] - foot
+        dist = np.hypot(gap[..., 0], gap[..., 1])
+        state, edge = np.nonzero(dist <= self.reach)
+        if not state.size:
+            return state, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
+        rows = np.unique(np.column_stack([state, foot[state, edge]]), axis=0)  # sorted by state
+        state = rows[:, 0].astype(np.int64)
+        foot = rows[:, 1:]
+        gap = x0[state] - foot
+        dist = np.maximum(np.hypot(gap[:, 0], gap[:, 1]), 1e-300)
+        return state, foot, gap / dist[:, None], dist
 
 
 # ---------------------------------------------------------------------------------------- policy
 @dataclass(frozen=True, eq=False)
 class SmrPlan:
-    """The SMR policy of a spec: the product, its maximal acceptance probabilities ``values``, the
-    chosen ``action[s, z]`` (index into :data:`DIRECTIONS`, -1 where (s, z) was not built or is
-    absorbing), the simulator's automaton over region letters, and ``seconds`` {dfa, product, solve}."""
+    """The SMR policy of a spec: ``values[s, z]`` the maximal probability of acceptance from the product
+    pair ``(s, z)`` (``s`` over the sampled states and ``failure``), ``action[s, z]`` the chosen control
+    (index into :data:`DIRECTIONS`; -1 for accepting and rejecting DFA states), the ``initial`` pair, the
+    number of ``product_states`` reachable from it, the simulator's automaton over region letters, and
+    ``seconds`` {dfa, product, solve}."""
 
     spec: str
     roadmap: Roadmap
-    product: Product
     values: np.ndarray
     action: np.ndarray
+    initial: tuple[int, int]
+    product_states: int
     automaton: Automaton
     seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def value(self) -> float:
-        """The SMR's probability of acceptance at the start (the initial product state)."""
-        return float(self.values[self.product.initial])
+        """The SMR's probability of acceptance at the start (the initial product pair)."""
+        return float(self.values[self.initial])
 
     @property
     def policy_seconds(self) -> float:
@@ -292,44 +381,208 @@ def plan_smr(roadmap: Roadmap, spec: str) -> SmrPlan:
         raise PropertyError(
             f"spec uses atom {unknown[0]!r} which names no region; the regions are: {', '.join(names) or 'none'}"
         )
-    t1 = time.perf_counter()
-    product = build_product(roadmap.mdp, dfa)
-    t2 = time.perf_counter()
-    solution = solve_reachability(product.imdp, product.accepting)
-    t3 = time.perf_counter()
-    Z = int(dfa.num_states)
-    action = np.full((roadmap.num_points, Z), -1, dtype=np.int8)
-    live = ~product.absorbing & (product.model_state < roadmap.num_points)
-    action[product.model_state[live], product.dfa_state[live]] = solution.policy[live]
     table = np.asarray(dfa.table(letter_valuations(names, dfa.propositions)), dtype=np.int64)
+    Z = len(table)
     accepting = np.zeros(Z, dtype=bool)
     accepting[sorted(dfa.accepting)] = True
-    automaton = Automaton(table, int(dfa.initial), accepting, _dead_states(table, accepting))
+    components, dead = _components(table, accepting)
+    automaton = Automaton(table, int(dfa.initial), accepting, dead)
+    t1 = time.perf_counter()
+
+    n = roadmap.num_points
+    letter = np.append(roadmap.region + 1, 0)  # failure: no region
+    s0 = roadmap.initial
+    initial = (s0, int(table[dfa.initial, letter[s0]]))
+    reached = _reachable(_state_graph(roadmap), table, letter, components, accepting | dead, initial)
+    t2 = time.perf_counter()
+
+    values = np.zeros((n + 1, Z))
+    values[:, accepting] = 1.0
+    values[n, :] = accepting  # failure: absorbing, so only an accepting DFA state there has value 1
+    action = np.full((n, Z), -1, dtype=np.int8)
+    for block in components:
+        if accepting[block[0]] or dead[block[0]]:
+            continue
+        model = _block_model(roadmap, table, letter, block, values)
+        solution = solve_reachability(model, np.arange(model.num_states) == len(block) * n)
+        for i, z in enumerate(block):
+            values[:n, z] = solution.values[i * n:(i + 1) * n]
+            action[:, z] = solution.policy[i * n:(i + 1) * n]
+        del model, solution
+    t3 = time.perf_counter()
     seconds = {"dfa": t1 - t0, "product": t2 - t1, "solve": t3 - t2}
-    return SmrPlan(spec, roadmap, product, solution.values, action, automaton, seconds)
+    return SmrPlan(spec, roadmap, values, action, initial, reached, automaton, seconds)
+
+
+def _components(table: np.ndarray, accepting: np.ndarray) -> tuple[list[list[int]], np.ndarray]:
+    """The DFA's strongly connected components (accepting states absorbing) ordered so that every
+    component comes after those it can move to, and the (Z,) mask of states that cannot accept."""
+    Z, L = table.shape
+    src = np.repeat(np.arange(Z), L)
+    dst = table.ravel()
+    keep = ~accepting[src] & (src != dst)
+    step = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(Z, Z))
+    count, label = connected_components(step, directed=True, connection="strong")
+    members = [np.flatnonzero(label == c).tolist() for c in range(count)]
+    moves = {(int(label[a]), int(label[b])) for a, b in zip(src[keep], dst[keep]) if label[a] != label[b]}
+    order, done = [], set()
+
+    def visit(c: int) -> None:  # post-order: successors first
+        done.add(c)
+        for a, b in moves:
+            if a == c and b not in done:
+                visit(b)
+        order.append(c)
+
+    for c in range(count):
+        if c not in done:
+            visit(c)
+    live = accepting.copy()
+    for c in order:  # successors first, so their liveness is known
+        live[members[c]] = accepting[members[c]].any() or any(live[members[b][0]] for a, b in moves if a == c)
+    return [members[c] for c in order], ~live
+
+
+def _state_graph(roadmap: Roadmap) -> sp.csr_matrix:
+    """(n+1, n+1) boolean successor graph of the roadmap's states (any control), failure a self-loop."""
+    n, k = roadmap.num_points, len(DIRECTIONS)
+    counts = np.add.reduceat(np.diff(roadmap.branch_offsets), np.arange(0, n * k, k)) if n else np.zeros(0, int)
+    indptr = np.zeros(n + 2, dtype=np.int64)
+    np.cumsum(np.append(counts, 1), out=indptr[1:])
+    indices = np.append(roadmap.successors, np.int32(n))
+    graph = sp.csr_matrix((np.ones(len(indices), dtype=bool), indices, indptr), shape=(n + 1, n + 1))
+    graph.sum_duplicates()
+    return graph
+
+
+def _reachable(graph: sp.csr_matrix, table: np.ndarray, letter: np.ndarray, components: list[list[int]],
+               stop: np.ndarray, initial: tuple[int, int]) -> int:
+    """Number of product pairs ``(s, z)`` reachable from ``initial`` (pairs with a ``stop`` DFA state are
+    reached but not expanded)."""
+    N, Z = graph.shape[0], len(table)
+    entry = np.zeros((Z, N), dtype=bool)
+    entry[initial[1], initial[0]] = True
+    seen = np.zeros((Z, N), dtype=bool)
+    for block in reversed(components):  # a component is entered only from those listed after it
+        changed = True
+        while changed:
+            changed = False
+            for z in block:
+                new = np.flatnonzero(entry[z] & ~seen[z])
+                if not new.size:
+                    continue
+                changed = True
+                if stop[z]:
+                    seen[z, new] = True
+                    continue
+                znext = table[z, letter]
+                reached = _search(graph, znext == z, new)
+                reached = reached[~seen[z, reached]]
+                seen[z, reached] = True
+                succ = graph[reached].indices
+                out = znext[succ] != z
+                entry[znext[succ[out]], succ[out]] = True
+    return int(seen.sum())
+
+
+def _search(graph: sp.csr_matrix, allowed: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """The states reachable from ``sources`` in ``graph`` through edges into ``allowed`` states."""
+    N = graph.shape[0]
+    keep = allowed[graph.indices]
+    kept = np.concatenate([[0], np.cumsum(keep)])
+    counts = kept[graph.indptr[1:]] - kept[graph.indptr[:-1]]
+    indptr = np.zeros(N + 2, dtype=np.int64)
+    np.cumsum(np.append(counts, len(sources)), out=indptr[1:])
+    indices = np.concatenate([graph.indices[keep], sources.astype(graph.indices.dtype)])
+    inside = sp.csr_matrix((np.ones(len(indices), dtype=bool), indices, indptr), shape=(N + 1, N + 1))
+    order = breadth_first_order(inside, N, directed=True, return_predecessors=False)
+    return np.sort(order[order < N])
+
+
+def _block_model(roadmap: Roadmap, table: np.ndarray, letter: np.ndarray, block: list[int],
+                 values: np.ndarray) -> IMDP:
+    """The point MDP of the product restricted to the DFA states ``block``: states ``i * n + s`` for
+    the i-th DFA state of the block, then ``win`` and ``lose`` (absorbing); leaving the block to
+    ``(s', z')`` is ``win`` with probability ``p * values[s', z']`` and ``lose`` with the rest."""
+    n, k = roadmap.num_points, len(DIRECTIONS)
+    c = len(block)
+    m = c * n * k
+    win, lose = c * n, c * n + 1
+    position = np.full(len(table), -1, dtype=np.int32)
+    position[block] = np.arange(c)
+    base_succ, prob = roadmap.successors, roadmap.probabilities
+    base_choice = np.repeat(np.arange(n * k, dtype=np.int32), np.diff(roadmap.branch_offsets))
+    failing = base_succ == n
+    lost_base = np.bincount(base_choice[failing], prob[failing], minlength=n * k)
+    del failing
+    choice_parts, succ_parts, prob_parts, won, lost = [], [], [], [], []
+    for z in block:
+        znext = table[z, letter].astype(np.int32)
+        where = position[znext][base_succ]  # block position of the DFA state entered, -1: leaves the block
+        where[base_succ == n] = -2  # failure
+        stay = np.flatnonzero(where >= 0)
+        leave = np.flatnonzero(where == -1)
+        value = values[base_succ[leave], znext[base_succ[leave]]]
+        won.append(np.bincount(base_choice[leave], prob[leave] * value, minlength=n * k))
+        lost.append(lost_base + np.bincount(base_choice[leave], prob[leave] * (1.0 - value), minlength=n * k))
+        choice_parts.append(base_choice[stay])
+        succ_parts.append(where[stay].astype(np.int64) * n + base_succ[stay])
+        prob_parts.append(prob[stay])
+        del znext, where, stay, leave, value
+    del base_choice
+    won_all, lost_all = np.minimum(np.concatenate(won), 1.0), np.minimum(np.concatenate(lost), 1.0)  # rounding
+    del won, lost
+    has_win, has_lose = won_all > 0, lost_all > 0
+    per_choice = np.concatenate([np.bincount(ch, minlength=n * k) for ch in choice_parts])
+    branch_offsets = np.zeros(m + 3, dtype=np.int64)
+    np.cumsum(per_choice + has_win + has_lose, out=branch_offsets[1:m + 1])
+    branch_offsets[m + 1:] = branch_offsets[m] + np.array([1, 2])
+    total = int(branch_offsets[-1])
+    succ = np.empty(total, dtype=np.int64)
+    p = np.empty(total)
+    for i, (ch, su, pr) in enumerate(zip(choice_parts, succ_parts, prob_parts)):
+        # branch j of choice ch goes to offset(ch) + its rank among the choice's staying branches
+        local = ch.astype(np.int64) + i * n * k
+        first = np.concatenate([[0], np.cumsum(per_choice[i * n * k:(i + 1) * n * k])])[ch]
+        slot = branch_offsets[local] + np.arange(len(ch)) - first
+        if c > 1:  # successors of other DFA states of the block: sort within the choice
+            order = np.lexsort((su, local))
+            su, pr = su[order], pr[order]
+        succ[slot], p[slot] = su, pr
+        choice_parts[i] = succ_parts[i] = prob_parts[i] = None
+    tail = branch_offsets[1:m + 1] - 1  # last slot of each choice: lose, then win before it
+    w_slot = tail - has_lose
+    succ[w_slot[has_win]], p[w_slot[has_win]] = win, won_all[has_win]
+    succ[tail[has_lose]], p[tail[has_lose]] = lose, lost_all[has_lose]
+    succ[-2:], p[-2:] = (win, lose), 1.0
+    return IMDP(
+        choice_offsets=np.concatenate([np.arange(0, m + 1, k), [m + 1, m + 2]]),
+        branch_offsets=branch_offsets,
+        successors=succ,
+        lower=p,
+        upper=p,
+        action_names=DIRECTIONS + (_FAILURE_ACTION,),
+        choice_actions=np.concatenate([np.tile(np.arange(k), c * n), [k, k]]),
+        initial=0,
+    )
 
 
 class SmrController:
-    """The closed-loop controller of an SMR policy (see the module docstring): per DFA state, the
-    action of the nearest sampled state that has one."""
+    """The closed-loop controller of an SMR policy: the action of the nearest sampled state in the
+    run's DFA state."""
 
     def __init__(self, plan: SmrPlan) -> None:
-        points, action = plan.roadmap.points, plan.action
         self.controls = _controls(float(plan.roadmap.workspace.robot.umax))
-        self.trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
-        for z in range(action.shape[1]):
-            has = np.flatnonzero(action[:, z] >= 0)
-            if has.size:
-                self.trees[z] = (cKDTree(points[has]), action[has, z].astype(np.int64))
+        self.tree = cKDTree(plan.roadmap.points)
+        self.action = plan.action
 
     def __call__(self, points: np.ndarray, cells: np.ndarray, states: np.ndarray, time: float) -> np.ndarray:
         """Controls (m, 2) of the runs at ``points`` in DFA ``states``; NaN where a DFA state has no action."""
         out = np.full(points.shape, np.nan)
-        for z in np.unique(states):
-            if int(z) in self.trees:
-                tree, act = self.trees[int(z)]
-                rows = np.flatnonzero(states == z)
-                out[rows] = self.controls[act[tree.query(points[rows])[1]]]
+        if len(points):
+            act = self.action[self.tree.query(points)[1], states]
+            ok = act >= 0
+            out[ok] = self.controls[act[ok]]
         return out
 
 
@@ -358,13 +611,13 @@ def main_job_rows(context: Context, specs: Mapping[str, str]) -> list[Row]:
     context.log(f"smr: building the roadmap of {ws.name} at density {context.density:g}")
     roadmap = build_roadmap(ws, density=context.density, seed=context.seed, jobs=context.jobs,
                             progress=sys.stderr.isatty())
-    context.log(f"smr: {roadmap.num_points} states, {roadmap.mdp.num_transitions} transitions "
+    context.log(f"smr: {roadmap.num_points} states, {roadmap.num_transitions} transitions "
                 f"in {roadmap.seconds:.2f} s")
     tri = triangulate(ws, triangles=context.triangles)  # the abstraction's: the same robot tracking
     rows = []
     for name, spec in specs.items():
         plan = plan_smr(roadmap, spec)
-        context.log(f"smr {name}: planned in {plan.policy_seconds:.2f} s, {plan.product.num_states} product "
+        context.log(f"smr {name}: planned in {plan.policy_seconds:.2f} s, {plan.product_states} product "
                     f"states, value {plan.value:.6g}")
         summary = simulate_smr(plan, triangulation=tri, runs=context.runs, seed=context.seed).summary()
         context.log(f"smr {name}: success {summary['successes']}/{summary['runs']}, failures {summary['failures']}")
@@ -373,9 +626,10 @@ def main_job_rows(context: Context, specs: Mapping[str, str]) -> list[Row]:
             success_rate=summary["success_rate"], lower=plan.value, upper=plan.value,
             extra={"formula": spec, "ci95": summary["ci95"], "failures": summary["failures"],
                    "mean_time": summary["mean_time"], "runs": summary["runs"], "states": roadmap.num_points,
-                   "transitions": roadmap.mdp.num_transitions, "samples": roadmap.options["samples"],
-                   "policy_seconds_parts": dict(plan.seconds), "product_states": int(plan.product.num_states)},
+                   "transitions": roadmap.num_transitions, "samples": roadmap.options["samples"],
+                   "policy_seconds_parts": dict(plan.seconds), "product_states": plan.product_states},
         ))
+        del plan
     return rows
 
 
