@@ -41,7 +41,7 @@ def main() -> None:
     roadmap = build_roadmap(ws, density=args.density, samples=args.samples, seed=args.seed)
     print(f"warehouse at density {args.density:g}: BMDP {abstraction.num_triangles} triangles, "
           f"{len(abstraction.nodes)} chain nodes; SMR {roadmap.num_points} states, "
-          f"{roadmap.mdp.num_transitions} transitions ({args.samples} samples per state and control)\n")
+          f"{roadmap.num_transitions} transitions ({args.samples} samples per state and control)\n")
     print("| spec | BMDP abstraction (s) | SMR abstraction (s) | ratio | BMDP policy (s) | SMR policy (s) | ratio "
           "| SMR product states | BMDP lower | SMR value | BMDP success | SMR success |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -54,7 +54,7 @@ def main() -> None:
                        f"{simulate_smr(smr, triangulation=abstraction.triangulation, runs=args.runs, seed=args.seed).summary()['success_rate']:.3f}"]
         print(f"| {name} | {abstraction.seconds:.1f} | {roadmap.seconds:.1f} | {roadmap.seconds / abstraction.seconds:.1f}x "
               f"| {bmdp.policy_seconds:.3f} | {smr.policy_seconds:.1f} | {smr.policy_seconds / bmdp.policy_seconds:.0f}x "
-              f"| {smr.product.num_states} | {bmdp.pessimistic['lower']:.3f} | {smr.value:.3f} "
+              f"| {smr.product_states} | {bmdp.pessimistic['lower']:.3f} | {smr.value:.3f} "
               f"| {success[0]} | {success[1]} |")
 
 
