@@ -354,3 +354,15 @@ def test_bad_options(corridor, kwargs, word):
 def test_unknown_atom_lists_the_regions(roadmap):
     with pytest.raises(PropertyError, match="'p9'.*regions are: goal"):
         plan_smr(roadmap, "F p9")
+
+
+def test_work_beyond_the_available_memory_is_refused(corridor, roadmap, monkeypatch):
+    """A roadmap or a product solve estimated above the memory available is refused before it starts."""
+    from bmdp_mc.baselines import smr
+
+    monkeypatch.setattr(smr, "_BUILD_BYTES", 10**15)
+    with pytest.raises(SmrError, match="roadmap at density 150 with 20 samples .* would need about"):
+        build_roadmap(corridor, density=DENSITY)
+    monkeypatch.setattr(smr, "_SOLVE_BYTES", 10**15)
+    with pytest.raises(SmrError, match="solving the SMR product of 'F goal'"):
+        plan_smr(roadmap, "F goal")

@@ -117,6 +117,11 @@ TAIL = 12.0
 #: Failure probabilities of a (state, control) below this are taken as 0.
 NEGLIGIBLE = 1e-15
 _FAILURE_ACTION = "stay"
+#: Peak bytes per possible transition while the roadmap is built (merge keys, weights, the CSR arrays).
+_BUILD_BYTES = 24
+#: Peak bytes per roadmap transition and DFA state of a block while it is solved (the block's IMDP and
+#: the solver's arrays; about 75 measured on the warehouse).
+_SOLVE_BYTES = 100
 
 
 class SmrError(BmdpError, ValueError):
@@ -213,8 +218,11 @@ def build_roadmap(
     count = int(round(density * ws.free.area))
     if count < 1:
         raise SmrError(f"density {density:g} gives no sampled state on a free area of {ws.free.area:.4g}")
+    k = len(DIRECTIONS)
+    _check_memory(_BUILD_BYTES * count * k * (samples + 1),
+                  f"the SMR roadmap at density {density:g} with {samples} samples ({count} states)")
     points = _sample_free(ws, count, np.random.default_rng([seed, 0]))
-    n, k = len(points), len(DIRECTIONS)
+    n = len(points)
     tree = cKDTree(points)
     dynamics = _Dynamics(ws, hold, samples)
     total = -(-n // BATCH)
@@ -327,14 +335,18 @@ class _Dynamics:
         """(state, nearest edge point, unit normal towards the state, distance) of every (state, edge)
         pair within reach, sorted by state; an edge end point shared by two edges counts once."""
         a, v = self.edge_start, self.edge_vector
-        t = np.clip(np.einsum("bed,ed->be", x0[:, None, :] - a[None], v) / (v ** 2).sum(axis=1), 0.0, 1.0)
-        foot = a[None] + t[..., None] * v[None]  # (B, e, 2)
-        gap = x0[:, None, :] - foot
-        dist = np.hypot(gap[..., 0], gap[..., 1])
-        state, edge = np.nonzero(dist <= self.reach)
-        if not state.size:
-            return state, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
-        rows = np.unique(np.column_stack([state, foot[state, edge]]), axis=0)  # sorted by state
+        chunk = max(1, 1_000_000 // len(a))  # (states x edges) pairs tested at once
+        found = [np.zeros((0, 3))]
+        for lo in range(0, len(x0), chunk):
+            x = x0[lo:lo + chunk]
+            t = np.clip(np.einsum("bed,ed->be", x[:, None, :] - a[None], v) / (v ** 2).sum(axis=1), 0.0, 1.0)
+            foot = a[None] + t[..., None] * v[None]  # (b, e, 2)
+            gap = x[:, None, :] - foot
+            state, edge = np.nonzero(np.hypot(gap[..., 0], gap[..., 1]) <= self.reach)
+            found.append(np.column_stack([state + lo, foot[state, edge]]))
+        rows = np.unique(np.concatenate(found), axis=0)  # sorted by state
+        if not len(rows):
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
         state = rows[:, 0].astype(np.int64)
         foot = rows[:, 1:]
         gap = x0[state] - foot
@@ -396,6 +408,8 @@ def plan_smr(roadmap: Roadmap, spec: str) -> SmrPlan:
     reached = _reachable(_state_graph(roadmap), table, letter, components, accepting | dead, initial)
     t2 = time.perf_counter()
 
+    _check_memory(_SOLVE_BYTES * roadmap.num_transitions * max(len(b) for b in components),
+                  f"solving the SMR product of {spec!r} ({roadmap.num_transitions} roadmap transitions)")
     values = np.zeros((n + 1, Z))
     values[:, accepting] = 1.0
     values[n, :] = accepting  # failure: absorbing, so only an accepting DFA state there has value 1
@@ -637,6 +651,19 @@ def _controls(umax: float) -> np.ndarray:
     """(8, 2) velocities of :data:`DIRECTIONS` at speed ``umax``."""
     angle = np.arange(len(DIRECTIONS)) * (math.pi / 4)
     return umax * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def _check_memory(need: float, what: str) -> None:
+    """Refuse work whose estimated peak ``need`` (bytes) exceeds the memory available (Linux's
+    ``MemAvailable``; no check where it cannot be read)."""
+    try:
+        with open("/proc/meminfo") as f:
+            available = next(int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        return
+    if need > available:
+        raise SmrError(f"{what} would need about {need / 1e9:.1f} GB of memory, {available / 1e9:.1f} GB are "
+                       f"available; lower the density or the samples")
 
 
 def _check_options(density: float, samples: int, hold: float, seed: int) -> None:
