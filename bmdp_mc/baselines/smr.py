@@ -69,6 +69,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 import scipy.sparse as sp
+import shapely
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 from scipy.special import log_ndtr, ndtr, ndtri_exp
@@ -271,8 +272,6 @@ def _sample_free(ws: Workspace, count: int, rng: np.random.Generator) -> np.ndar
 
 def _boundary_edges(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """Start points and vectors (e, 2) of the free-space boundary's edges (zero-length ones dropped)."""
-    import shapely
-
     starts, vectors = [], []
     for part in shapely.get_parts(ws.free.boundary):
         c = shapely.get_coordinates(part)
@@ -517,57 +516,54 @@ def _block_model(roadmap: Roadmap, table: np.ndarray, letter: np.ndarray, block:
                  values: np.ndarray) -> IMDP:
     """The point MDP of the product restricted to the DFA states ``block``: states ``i * n + s`` for
     the i-th DFA state of the block, then ``win`` and ``lose`` (absorbing); leaving the block to
-    ``(s', z')`` is ``win`` with probability ``p * values[s', z']`` and ``lose`` with the rest."""
+    ``(s', z')`` is ``win`` with probability ``p * values[s', z']`` and ``lose`` with the rest. A
+    choice's branches are its staying ones in the roadmap's order, then ``win``, then ``lose``."""
     n, k = roadmap.num_points, len(DIRECTIONS)
-    c = len(block)
-    m = c * n * k
+    c, nk = len(block), n * k
+    m = c * nk
     win, lose = c * n, c * n + 1
     position = np.full(len(table), -1, dtype=np.int32)
-    position[block] = np.arange(c)
-    base_succ, prob = roadmap.successors, roadmap.probabilities
-    base_choice = np.repeat(np.arange(n * k, dtype=np.int32), np.diff(roadmap.branch_offsets))
-    failing = base_succ == n
-    lost_base = np.bincount(base_choice[failing], prob[failing], minlength=n * k)
-    del failing
-    choice_parts, succ_parts, prob_parts, won, lost = [], [], [], [], []
-    for z in block:
-        znext = table[z, letter].astype(np.int32)
-        where = position[znext][base_succ]  # block position of the DFA state entered, -1: leaves the block
-        where[base_succ == n] = -2  # failure
-        stay = np.flatnonzero(where >= 0)
-        leave = np.flatnonzero(where == -1)
-        value = values[base_succ[leave], znext[base_succ[leave]]]
-        won.append(np.bincount(base_choice[leave], prob[leave] * value, minlength=n * k))
-        lost.append(lost_base + np.bincount(base_choice[leave], prob[leave] * (1.0 - value), minlength=n * k))
-        choice_parts.append(base_choice[stay])
-        succ_parts.append(where[stay].astype(np.int64) * n + base_succ[stay])
-        prob_parts.append(prob[stay])
-        del znext, where, stay, leave, value
-    del base_choice
-    won_all, lost_all = np.minimum(np.concatenate(won), 1.0), np.minimum(np.concatenate(lost), 1.0)  # rounding
-    del won, lost
-    has_win, has_lose = won_all > 0, lost_all > 0
-    per_choice = np.concatenate([np.bincount(ch, minlength=n * k) for ch in choice_parts])
+    position[block] = np.arange(c, dtype=np.int32)
+    base_succ, prob, base_offsets = roadmap.successors, roadmap.probabilities, roadmap.branch_offsets
+    base_choice = np.repeat(np.arange(nk, dtype=np.int32), np.diff(base_offsets))
+    stays, won, lost = [], np.zeros(m), np.zeros(m)
+    for i, z in enumerate(block):
+        where_state = position[table[z, letter]]  # block position of the DFA state entered, -1: leaves
+        where_state[n] = -2  # failure
+        where = where_state[base_succ]
+        leave = np.flatnonzero(where < 0)
+        value = np.where(where[leave] == -1, values[base_succ[leave], table[z, letter[base_succ[leave]]]], 0.0)
+        won[i * nk:(i + 1) * nk] = np.bincount(base_choice[leave], prob[leave] * value, minlength=nk)
+        lost[i * nk:(i + 1) * nk] = np.bincount(base_choice[leave], prob[leave] * (1.0 - value), minlength=nk)
+        stays.append((np.flatnonzero(where >= 0), where))
+        del leave, value
+    np.minimum(won, 1.0, out=won)  # rounding
+    np.minimum(lost, 1.0, out=lost)
+    has_win, has_lose = won > 0, lost > 0
+    kept = np.concatenate([np.diff(np.concatenate([[0], np.cumsum(where >= 0)])[base_offsets]) for _, where in stays])
     branch_offsets = np.zeros(m + 3, dtype=np.int64)
-    np.cumsum(per_choice + has_win + has_lose, out=branch_offsets[1:m + 1])
+    np.cumsum(kept + has_win + has_lose, out=branch_offsets[1:m + 1])
     branch_offsets[m + 1:] = branch_offsets[m] + np.array([1, 2])
-    total = int(branch_offsets[-1])
-    succ = np.empty(total, dtype=np.int64)
-    p = np.empty(total)
-    for i, (ch, su, pr) in enumerate(zip(choice_parts, succ_parts, prob_parts)):
-        # branch j of choice ch goes to offset(ch) + its rank among the choice's staying branches
-        local = ch.astype(np.int64) + i * n * k
-        first = np.concatenate([[0], np.cumsum(per_choice[i * n * k:(i + 1) * n * k])])[ch]
-        slot = branch_offsets[local] + np.arange(len(ch)) - first
-        if c > 1:  # successors of other DFA states of the block: sort within the choice
-            order = np.lexsort((su, local))
+    succ = np.empty(int(branch_offsets[-1]), dtype=np.int64)
+    p = np.empty(len(succ))
+    before = np.concatenate([[0], np.cumsum(kept)])  # staying branches of the earlier choices
+    for i, (index, where) in enumerate(stays):
+        # the r-th staying branch overall (of choice ch) goes to branch_offsets[ch] + r - before[ch]
+        ch = base_choice[index].astype(np.int64) + i * nk
+        slot = np.arange(before[i * nk], before[i * nk] + len(index)) + (branch_offsets[ch] - before[ch])
+        su = where[index].astype(np.int64) * n + base_succ[index]
+        pr = prob[index]
+        if c > 1:  # successors in other DFA states of the block: sort within the choice
+            order = np.lexsort((su, ch))
             su, pr = su[order], pr[order]
         succ[slot], p[slot] = su, pr
-        choice_parts[i] = succ_parts[i] = prob_parts[i] = None
-    tail = branch_offsets[1:m + 1] - 1  # last slot of each choice: lose, then win before it
-    w_slot = tail - has_lose
-    succ[w_slot[has_win]], p[w_slot[has_win]] = win, won_all[has_win]
-    succ[tail[has_lose]], p[tail[has_lose]] = lose, lost_all[has_lose]
+        stays[i] = None
+        del ch, slot, su, pr
+    del base_choice
+    last = branch_offsets[1:m + 1] - 1  # lose in the last slot, win just before it
+    w = last - has_lose
+    succ[w[has_win]], p[w[has_win]] = win, won[has_win]
+    succ[last[has_lose]], p[last[has_lose]] = lose, lost[has_lose]
     succ[-2:], p[-2:] = (win, lose), 1.0
     return IMDP(
         choice_offsets=np.concatenate([np.arange(0, m + 1, k), [m + 1, m + 2]]),
