@@ -615,7 +615,8 @@ def simulate_smr(
 # ---------------------------------------------------------------------------------------- main job
 def main_job_rows(context: Context, specs: Mapping[str, str]) -> list[Row]:
     """The main job's ``smr`` rows (``bmdp-mc run --with-smr``): one roadmap at the job's density, then
-    per named spec its policy and ``context.runs`` simulated runs. ``abstraction_seconds``: the roadmap
+    per named spec its policy and ``context.runs`` simulated runs (seed ``context.seed + i`` for the i-th
+    spec, as for the BMDP rows). ``abstraction_seconds``: the roadmap
     build; ``policy_seconds``: dfa + product + solve; ``lower == upper``: the SMR's value at the start."""
     ws = context.workspace
     context.log(f"smr: building the roadmap of {ws.name} at density {context.density:g}")
@@ -625,11 +626,12 @@ def main_job_rows(context: Context, specs: Mapping[str, str]) -> list[Row]:
                 f"in {roadmap.seconds:.2f} s")
     tri = triangulate(ws, triangles=context.triangles)  # the abstraction's: the same robot tracking
     rows = []
-    for name, spec in specs.items():
+    for index, (name, spec) in enumerate(specs.items()):
         plan = plan_smr(roadmap, spec)
         context.log(f"smr {name}: planned in {plan.policy_seconds:.2f} s, {plan.product_states} product "
                     f"states, value {plan.value:.6g}")
-        summary = simulate_smr(plan, triangulation=tri, runs=context.runs, seed=context.seed).summary()
+        # seed + index, as for the BMDP rows: independent samples per spec (the specs' routes may coincide)
+        summary = simulate_smr(plan, triangulation=tri, runs=context.runs, seed=context.seed + index).summary()
         context.log(f"smr {name}: success {summary['successes']}/{summary['runs']}, failures {summary['failures']}")
         rows.append(Row(
             method="smr", spec=name, abstraction_seconds=roadmap.seconds, policy_seconds=plan.policy_seconds,
