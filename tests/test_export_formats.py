@@ -208,29 +208,22 @@ def test_values_of_the_exported_file(tmp_path, fmt, prop):
     assert 0.0 < want.upper or prop.startswith("Pmin")  # the comparison is not vacuous
 
 
-# ---------------------------------------------------------------------- what cannot be written
-@pytest.mark.parametrize("fmt, bad", [("prism", "a-b"), ("explicit", "2go"), ("prism", "module"), ("drn", "a b")])
-def test_names_the_format_cannot_hold(tmp_path, fmt, bad):
-    model = small_model()
-    renamed = model.replace(action_names=tuple(bad if a == "left" else a for a in model.action_names))
-    with pytest.raises(ExportError, match=re.escape(repr(bad))):
-        write(renamed, tmp_path, fmt)
+# ---------------------------------------------------------------------- built-in labels
+@pytest.mark.parametrize("fmt", ["prism", "explicit", "drn", "umb"])
+def test_builtin_labels_are_left_to_the_formats(tmp_path, caplog, fmt):
+    """Storm's ``init`` (the initial state) and an empty ``deadlock`` are no user labels: nothing is renamed."""
+    model = small_model().with_labels({"init": np.arange(4) == 2, "deadlock": np.zeros(4, bool)})
+    path = write(model, tmp_path, fmt)
+    assert not [r for r in caplog.records if "renamed" in r.getMessage()]
+    if fmt != "prism":
+        assert_same(small_model(), read(fmt, path), empty_labels=fmt != "drn")
 
 
-def test_init_label_must_be_the_initial_state(tmp_path):
-    model = small_model()
-    export(model.with_labels({"init": np.arange(4) == 2}), tmp_path / "ok.drn", "drn")  # Storm's own: fine
-    with pytest.raises(ExportError, match="'init' is reserved"):
-        export(model.with_labels({"init": np.arange(4) < 2}), tmp_path / "bad.drn", "drn")
-
-
-def test_deadlock_label(tmp_path):
+def test_deadlock_label_in_umb(tmp_path):
     """A non-empty ``deadlock`` (Storm marks the states whose deadlock it fixed) is an ordinary UMB label,
-    as in Storm's own UMB export; the text formats reserve the name."""
+    as in Storm's own UMB export."""
     model = small_model().with_labels({"deadlock": np.arange(4) == 1})
     assert read_umb(write(model, tmp_path, "umb")).labels["deadlock"].tolist() == [False, True, False, False]
-    with pytest.raises(ExportError, match="'deadlock' is reserved"):
-        write(model, tmp_path, "drn")
 
 
 def test_explicit_unnamed_choices_are_named_by_position(tmp_path):

@@ -1,38 +1,27 @@
-"""Pieces shared by the writers: the export error, float formatting, name checks and the header text."""
+"""Pieces shared by the writers: the export error, float formatting, legal names and the header text."""
 
 from __future__ import annotations
 
 import logging
-import re
 
 import numpy as np
 
 from .. import __version__
 from ..errors import BmdpError
 from ..imdp import IMDP
+from .names import legal_names
 
 __all__ = [
     "ExportError",
     "float_strings",
-    "check_identifiers",
-    "user_labels",
+    "export_names",
     "header_lines",
     "warn_zero_lower",
     "LOGGER",
 ]
 
-#: Logger of the exporters; the one warning about zero lower bounds goes here.
+#: Logger of the exporters; the one warning about zero lower bounds and the one about renamed names go here.
 LOGGER = logging.getLogger("bmdp_mc.io")
-
-_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
-
-#: Words of the PRISM language that cannot name an action or a label.
-PRISM_KEYWORDS = frozenset(
-    """A bool clock const ctmc C double dtmc E endinit endinvariant endmodule endobservables endplayer
-    endrewards endsystem false formula filter func F global G init invariant I int label lmdp max mdp
-    min module X nondeterministic observable observables of Pmax Pmin P player pomdp popta probabilistic
-    prob pta rate rewards Rmax Rmin R S smg stochastic system true U W""".split()
-)
 
 
 class ExportError(BmdpError, ValueError):
@@ -52,50 +41,25 @@ def float_strings(*arrays: np.ndarray) -> list[list[str]]:
     return [chunk.tolist() for chunk in np.split(strings, cuts)]
 
 
-def check_identifiers(names, what: str, fmt: str, *, allow_empty: bool = False) -> None:
-    """Raise :class:`ExportError` unless every name is a PRISM identifier (and no keyword)."""
-    for name in names:
-        if allow_empty and name == "":
-            continue
-        if not _IDENTIFIER.match(name) or name in PRISM_KEYWORDS:
-            raise ExportError(
-                f"{what} {name!r} is not a PRISM identifier (letters, digits, '_', not starting with a digit, "
-                f"no keyword), which the {fmt} format requires"
-            )
+def export_names(model: IMDP, fmt: str, where: str) -> tuple[tuple[str, ...], dict[str, np.ndarray], list[str]]:
+    """Legal action names and labels for ``fmt`` (:func:`.names.legal_names`) and the header lines listing
+    the renamed ones; a renaming is logged as one warning line saying that the mapping is in ``where``."""
+    actions, labels, renaming = legal_names(model, fmt)
+    if renaming:
+        LOGGER.warning("%s", renaming.warning(fmt, where))
+    return actions, labels, renaming.comment_lines(fmt)
 
 
-def user_labels(model: IMDP, fmt: str, *, deadlock_is_label: bool = False) -> dict[str, np.ndarray]:
-    """The model's labels without the built-in ``init`` (the initial state) and an empty ``deadlock``.
-
-    A model read through Storm carries both; they are written by the formats' own means. Any other
-    ``init`` label cannot be expressed and is an :class:`ExportError`; so is a non-empty ``deadlock``,
-    unless the format stores it as an ordinary label (``deadlock_is_label``, as UMB does: Storm's own
-    UMB export writes the states whose deadlock it fixed that way).
-    """
-    out = {}
-    for name, mask in model.labels.items():
-        if name == "init":
-            if np.flatnonzero(mask).tolist() != [model.initial]:
-                raise ExportError(f"label 'init' is reserved for the initial state in the {fmt} format, "
-                                  f"but it marks other states; rename it")
-            continue
-        if name == "deadlock" and not (deadlock_is_label and mask.any()):
-            if mask.any():
-                raise ExportError(f"label 'deadlock' is reserved in the {fmt} format; rename it")
-            continue
-        out[name] = mask
-    return out
-
-
-def header_lines(model: IMDP, note: str | None) -> list[str]:
-    """Comment text (without comment markers) opening every text export."""
+def header_lines(model: IMDP, note: str | None, renamed: list[str] | tuple[str, ...] = ()) -> list[str]:
+    """Comment text (without comment markers) opening every text export: the model's size, the ``epsilon``
+    note and the renamed names."""
     lines = [
         f"interval MDP written by bmdp_mc {__version__}: {model.num_states} states, "
         f"{model.num_choices} choices, {model.num_transitions} transitions, initial state {model.initial}"
     ]
     if note:
         lines.append(note)
-    return lines
+    return lines + list(renamed)
 
 
 def warn_zero_lower(model: IMDP, fmt: str) -> None:

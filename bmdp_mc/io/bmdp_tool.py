@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_files
 from ..errors import InvalidModelError, ModelLoadError
 from ..imdp import IMDP
 from ._common import ExportError, float_strings, header_lines
@@ -83,13 +84,10 @@ def write_bmdp_tool(
     lines = [str(model.num_states), str(k), str(len(terminal)), *map(str, terminal.tolist())]
     lines += [f"{x} {y} {d} {p} {q}" for x, y, d, p, q in zip(src, act, model.successors[branch].tolist(), lo, hi)]
     path = Path(path)
-    path.write_text("\n".join(lines) + "\n")
-    out = [path]
+    files = {path: "\n".join(lines) + "\n"}
     if note:
-        extra = path.parent / (path.name + ".note")
-        extra.write_text("\n".join(header_lines(model, note)) + "\n")
-        out.append(extra)
-    return out
+        files[path.parent / (path.name + ".note")] = "\n".join(header_lines(model, note)) + "\n"
+    return write_files(files)
 
 
 def read_bmdp_tool(path: str | os.PathLike, *, terminal_label: str = "goal", initial: int = 0) -> IMDP:

@@ -13,7 +13,9 @@ Files, for a path stem ``model`` (the writer and reader take either ``model`` or
 
 PRISM allows no comment line in any of the three files (its ``.tra`` reader takes the first line as the
 header, its ``.lab`` and ``.sta`` readers take the first line as the label or variable list). The header
-note of an ``epsilon`` export therefore goes to a fourth file, ``model.tra.note``, which PRISM ignores.
+note of an ``epsilon`` export and the list of renamed names (actions and labels are PRISM identifiers,
+see :mod:`.names`; PRISM ignores a ``deadlock`` label of a ``.lab`` file, so a non-empty one is written as
+``deadlock_``) therefore go to a fourth file, ``model.tra.note``, which PRISM ignores.
 Numbers are shortest round-trip decimals; Java's parser reads them back exactly.
 """
 
@@ -25,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_files
 from ..errors import InvalidModelError, ModelLoadError
 from ..imdp import IMDP
-from ._common import check_identifiers, float_strings, header_lines, user_labels
+from ._common import export_names, float_strings, header_lines
 
 __all__ = ["write_explicit", "read_explicit", "explicit_paths"]
 
@@ -43,17 +46,17 @@ def explicit_paths(path: str | os.PathLike) -> tuple[Path, Path, Path]:
 
 
 def write_explicit(model: IMDP, path: str | os.PathLike, *, note: str | None = None) -> list[Path]:
-    """Write ``model`` as ``.tra``/``.lab``/``.sta`` (plus ``.tra.note`` when ``note`` is given); returns the paths."""
-    labels = user_labels(model, "PRISM explicit")
-    check_identifiers(model.action_names, "action", "PRISM explicit", allow_empty=True)
-    check_identifiers(labels, "label", "PRISM explicit")
+    """Write ``model`` as ``.tra``/``.lab``/``.sta`` (plus ``.tra.note`` with ``note`` and renamed names, if
+    any); returns the paths. The files are written atomically, all or none."""
     tra, lab, sta = explicit_paths(path)
+    extra = tra.parent / (tra.name + ".note")
+    action_names, labels, renamed = export_names(model, "explicit", str(extra))
     n, m, t = model.num_states, model.num_choices, model.num_transitions
     local = np.arange(m) - np.repeat(model.choice_offsets[:-1], np.diff(model.choice_offsets))
     bc = model.branch_choice
     src = model.choice_state[bc].tolist()
     choice = local[bc].tolist()
-    names = [(" " + a) if a else "" for a in model.action_names]
+    names = [(" " + a) if a else "" for a in action_names]
     act = [names[a] for a in model.choice_actions[bc].tolist()]
     lo, hi = float_strings(model.lower, model.upper)
     lines = [f"{n} {m} {t}"]
@@ -61,7 +64,7 @@ def write_explicit(model: IMDP, path: str | os.PathLike, *, note: str | None = N
         f"{s} {c} {d} [{a},{b}]{x}"
         for s, c, d, a, b, x in zip(src, choice, model.successors.tolist(), lo, hi, act)
     ]
-    tra.write_text("\n".join(lines) + "\n")
+    files = {tra: "\n".join(lines) + "\n"}
 
     names = ["init", *labels]
     masks = np.zeros((len(names), n), dtype=bool)
@@ -71,15 +74,11 @@ def write_explicit(model: IMDP, path: str | os.PathLike, *, note: str | None = N
     out = [" ".join(f'{i}="{name}"' for i, name in enumerate(names))]
     for s in np.flatnonzero(masks.any(axis=0)).tolist():
         out.append(f"{s}: " + " ".join(map(str, np.flatnonzero(masks[:, s]).tolist())))
-    lab.write_text("\n".join(out) + "\n")
-
-    sta.write_text("(s)\n" + "".join(f"{i}:({i})\n" for i in range(n)))
-    written = [tra, lab, sta]
-    if note:
-        extra = tra.parent / (tra.name + ".note")
-        extra.write_text("\n".join(header_lines(model, note)) + "\n")
-        written.append(extra)
-    return written
+    files[lab] = "\n".join(out) + "\n"
+    files[sta] = "(s)\n" + "".join(f"{i}:({i})\n" for i in range(n))
+    if note or renamed:
+        files[extra] = "\n".join(header_lines(model, note, renamed)) + "\n"
+    return write_files(files)
 
 
 def read_explicit(path: str | os.PathLike) -> IMDP:

@@ -14,7 +14,8 @@ Files written (the same names and types as Storm's own ``export_to_umb`` uses fo
   (made unique with a numeric suffix); the ``alias`` in ``index.json`` is the exact name, which
   Storm uses as the label name.
 
-The ``epsilon`` note goes into ``model-data.comment`` of ``index.json``. Rewards and state valuations are
+The ``epsilon`` note and the list of renamed names (only a label ``init`` of other states than the
+initial one: UMB holds any name) go into ``model-data.comment`` of ``index.json``. Rewards and state valuations are
 not written. Everything is assembled with numpy in memory and written in one go.
 """
 
@@ -31,20 +32,22 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..atomic import write_file
 from ..imdp import IMDP
-from ._common import header_lines, user_labels
+from ._common import export_names, header_lines
 
 __all__ = ["write_umb", "ap_identifiers"]
 
 
 def write_umb(model: IMDP, path: str | os.PathLike, *, note: str | None = None) -> list[Path]:
     """Write ``model`` as a UMB archive at ``path``; ``note`` goes into the index's model comment."""
-    labels = user_labels(model, "UMB", deadlock_is_label=True)
+    path = Path(path)
+    action_names, labels, renamed = export_names(model, "umb", f"model-data.comment of {path}'s index.json")
     n, m, t = model.num_states, model.num_choices, model.num_transitions
     probabilities = np.empty((t, 2), dtype="<f8")
     probabilities[:, 0] = model.lower
     probabilities[:, 1] = model.upper
-    encoded = [a.encode("utf-8") for a in model.action_names]
+    encoded = [a.encode("utf-8") for a in action_names]
     files: dict[str, bytes] = {
         "state-to-choices.bin": model.choice_offsets.astype("<u8").tobytes(),
         "state-is-initial.bin": _bits(np.arange(n) == model.initial),
@@ -62,7 +65,7 @@ def write_umb(model: IMDP, path: str | os.PathLike, *, note: str | None = None) 
     index = {
         "format-version": 1,
         "format-revision": 0,
-        "model-data": {"comment": " | ".join(header_lines(model, note))},
+        "model-data": {"comment": " | ".join(header_lines(model, note, renamed))},
         "file-data": {"tool": "bmdp_mc", "tool-version": __version__, "creation-date": int(time.time())},
         "transition-system": {
             "time": "discrete",
@@ -79,12 +82,12 @@ def write_umb(model: IMDP, path: str | os.PathLike, *, note: str | None = None) 
     }
     if aps:
         index["annotations"] = {"aps": aps}
-    path = Path(path)
-    with tarfile.open(path, "w", format=tarfile.USTAR_FORMAT) as tar:
+    archive = io.BytesIO()
+    with tarfile.open(fileobj=archive, mode="w", format=tarfile.USTAR_FORMAT) as tar:
         _add(tar, "index.json", json.dumps(index, indent=2).encode("utf-8"))
         for name, data in files.items():
             _add(tar, name, data)
-    return [path]
+    return [write_file(path, archive.getvalue())]
 
 
 def ap_identifiers(names) -> list[str]:
