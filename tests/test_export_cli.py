@@ -164,3 +164,92 @@ def test_umb_index_is_what_storm_writes(tmp_path):
     assert mine == storm
     # Storm also writes its empty built-in "deadlock" label and the PRISM variable valuations
     assert files_b - files_a <= {"annotations/aps/deadlock/states/values.bin", "valuations/states/valuations.bin"}
+
+
+# ---------------------------------------------------------------------- --const, overwriting, atomic output
+COIN = str(ROOT / "models/examples/interval_coin.prism")
+
+
+def test_const_defines_undefined_constants(tmp_path, capsys):
+    """The coin model needs K; exported with --const K=2 it has the hand-worked values 81/202 and 121/202."""
+    assert main(["export", COIN, "-f", "drn", "-o", str(tmp_path / "c.drn")]) == 2
+    assert "undefined constant K" in capsys.readouterr().err
+    assert main(["export", COIN, "-f", "drn", "-o", str(tmp_path / "c.drn"), "--const", "K=2"]) == 0
+    result = bmdp_mc.check(tmp_path / "c.drn", 'Pmax=? [F "heads"]', engine="both")
+    assert result.agrees is True
+    assert (result.lower, result.upper) == pytest.approx((81 / 202, 121 / 202), rel=1e-9)
+    assert read_drn(tmp_path / "c.drn").num_states == 5
+    assert main(["export", COIN, "-f", "drn", "-o", str(tmp_path / "c3.drn"), "--const", "K=3"]) == 0
+    assert read_drn(tmp_path / "c3.drn").num_states == 7
+
+
+@pytest.mark.parametrize("const, message", [
+    ("K=2,Z=1", "constant 'Z' given with --const is not a constant of the model"),
+    ("K=x", "bad value 'x' of constant 'K'"),
+    ("K", "bad constant definition 'K'"),
+])
+def test_const_errors(tmp_path, capsys, const, message):
+    out = tmp_path / "c.drn"
+    assert main(["export", COIN, "-f", "drn", "-o", str(out), "--const", const]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_const_of_a_defined_constant_or_a_non_prism_source(tmp_path, capsys):
+    chain = str(ROOT / "models/examples/interval_chain.prism")  # const double w = 0.1;
+    assert main(["export", chain, "-f", "drn", "-o", str(tmp_path / "a.drn"), "--const", "w=0.2"]) == 2
+    assert "constant 'w' is defined in the model; --const sets only undefined" in capsys.readouterr().err
+    drn = str(ROOT / "models/examples/zero_lower_bound.drn")
+    assert main(["export", drn, "-f", "umb", "-o", str(tmp_path / "a.umb"), "--const", "K=2"]) == 2
+    assert "--const applies to PRISM-language models" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fmt, out", [("drn", "m.drn"), ("explicit", "m"), ("explicit", "other.tra")])
+def test_output_equal_to_input_is_refused(tmp_path, capsys, fmt, out):
+    """Also through another name of the same file, and for the .lab/.sta files beside an explicit source."""
+    bmdp_mc.export(bmdp_mc.checking.load_model(EXAMPLE), tmp_path / "m.drn", "drn")
+    bmdp_mc.export(bmdp_mc.checking.load_model(EXAMPLE), tmp_path / "m", "explicit")
+    source = tmp_path / ("m.drn" if fmt == "drn" else "m.tra")
+    if out == "other.tra":  # other.lab is a link to the source's m.lab
+        (tmp_path / "other.lab").symlink_to(tmp_path / "m.lab")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert main(["export", str(source), "-f", fmt, "-o", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err
+    assert "is the input" in err and len(err.splitlines()) == 1
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # nothing written, nothing destroyed
+
+
+def test_outputs_are_written_atomically(tmp_path, monkeypatch):
+    """Written beside the target and renamed into place: a failed write leaves the old files as they were
+    and no temporary file behind."""
+    import os
+
+    model = bmdp_mc.checking.load_model(EXAMPLE)
+    bmdp_mc.export(model, tmp_path / "m", "explicit")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert sorted(before) == ["m.lab", "m.sta", "m.tra"]
+    renamed = []
+
+    def failing_replace(src, dst):
+        renamed.append((src, dst))
+        assert Path(src).parent == Path(dst).parent and Path(src).exists()
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", failing_replace)
+    with pytest.raises(OSError):
+        bmdp_mc.export(model.with_labels({"goal": ~model.labels["goal"]}), tmp_path / "m", "explicit")
+    assert len(renamed) == 1 and Path(renamed[0][1]) == tmp_path / "m.tra"
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    monkeypatch.undo()
+    for fmt, name in (("prism", "m.prism"), ("drn", "m.drn"), ("umb", "m.umb"), ("bmdp-tool", "m.txt")):
+        bmdp_mc.export(model, tmp_path / name, fmt)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.drn", "m.lab", "m.prism", "m.sta", "m.tra", "m.txt", "m.umb"]
+    assert oct((tmp_path / "m.drn").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -1,7 +1,11 @@
-"""``bmdp-mc export SOURCE --format F -o PATH [--spec FORMULA] [--epsilon E]``: write a model for other tools.
+"""``bmdp-mc export SOURCE --format F -o PATH [--spec FORMULA] [--epsilon E] [--const N=V,...]``: write a
+model for other tools.
 
 SOURCE is an abstraction file (``.npz``: its BMDP with region labels and ``failure``) or any model file
-``check`` reads. With ``--spec`` the product with the formula's DFA is exported (label ``accept``).
+``check`` reads (``--const`` defines a PRISM-language model's undefined constants, as for ``check``).
+With ``--spec`` the product with the formula's DFA is exported (label ``accept``). Names the format
+cannot hold are written under legal ones (one warning line; the mapping is in the output). An output
+path that names an input file is refused; every file is written atomically.
 """
 
 from __future__ import annotations
@@ -9,8 +13,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from typing import Mapping
+
+from ..atomic import refuse_overwrite
 from ..imdp import IMDP
-from ..io import FORMATS, export
+from ..io import FORMATS, ExportError, export, output_files
+from ..io.explicit import explicit_paths
+from .check import parse_constants
 
 __all__ = ["register", "run", "load_source"]
 
@@ -45,20 +54,26 @@ def register(subparsers) -> None:
                    help="bmdp-tool: label of the terminal states (default: accept, else goal)")
     p.add_argument("--pad-actions", action="store_true",
                    help="bmdp-tool: give every state the same number of actions (IntervalMDP.jl needs it)")
+    p.add_argument("--const", metavar="N=V,...", default="",
+                   help="values of a PRISM-language model's undefined constants, e.g. K=2,p=0.1 (as for check)")
     p.set_defaults(run=run)
 
 
-def load_source(source: str | Path, spec: str | None = None) -> IMDP:
-    """The interval MDP of an abstraction or model file, or its product with ``spec``'s DFA."""
+def load_source(source: str | Path, spec: str | None = None, constants: Mapping[str, object] | None = None) -> IMDP:
+    """The interval MDP of an abstraction or model file, or its product with ``spec``'s DFA.
+
+    ``constants`` define the undefined constants of a PRISM-language model; a name the model does not
+    declare, or one it defines itself (PRISM refuses to redefine those too), is an :class:`ExportError`.
+    """
     source = Path(source)
     if source.suffix.lower() == ".npz":
+        if constants:
+            raise ExportError(f"{source}: --const applies to PRISM-language models, not to abstraction files")
         from ..abstraction import load
 
         model = load(source).imdp
     else:
-        from ..checking import load_model
-
-        model = load_model(source)
+        model = _load_model(source, constants or {})
     if spec is not None:
         from ..product import product_for_formula
 
@@ -69,9 +84,32 @@ def load_source(source: str | Path, spec: str | None = None) -> IMDP:
     return model
 
 
+def _load_model(source: Path, constants: Mapping[str, object]) -> IMDP:
+    from ..checking import FORMATS as READERS, load_model
+    from ..io.stormpy_models import import_stormpy, read_prism
+
+    if constants and READERS.get(source.suffix.lower()) is not read_prism:
+        raise ExportError(f"{source}: --const applies to PRISM-language models (.prism, .nm, .pm) only")
+    if constants and source.exists():
+        try:
+            program = import_stormpy().parse_prism_program(str(source))
+        except Exception:  # a syntax error: load_model reports it
+            return load_model(source, constants)
+        defined = {c.name: c.defined for c in program.constants}
+        for name in constants:
+            if name not in defined:
+                raise ExportError(f"{source}: constant {name!r} given with --const is not a constant of the model")
+            if defined[name]:
+                raise ExportError(f"{source}: constant {name!r} is defined in the model; --const sets only "
+                                  f"undefined constants (as in PRISM)")
+    return load_model(source, constants)
+
+
 def run(args: argparse.Namespace) -> int:
     """Export SOURCE; prints one line per file written."""
-    model = load_source(args.source, args.spec)
+    inputs = explicit_paths(args.source) if Path(args.source).suffix == ".tra" else [args.source]
+    refuse_overwrite(output_files(args.output, args.format), inputs)
+    model = load_source(args.source, args.spec, parse_constants(args.const))
     written = export(
         model,
         args.output,

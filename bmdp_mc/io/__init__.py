@@ -4,12 +4,14 @@
 * :mod:`.prism` (PRISM language), :mod:`.explicit` (PRISM ``.tra/.lab/.sta``), :mod:`.drn` (Storm DRN),
   :mod:`.umb` (unified Markov binary), :mod:`.bmdp_tool` (bmdp-tool / IntervalMDP.jl);
 * :func:`read_explicit`, :func:`read_bmdp_tool` -- readers of our explicit and bmdp-tool files (PRISM
-  language, DRN and UMB files are read through Storm: :mod:`.stormpy_models`).
+  language, DRN and UMB files are read through Storm: :mod:`.stormpy_models`);
+* :func:`legal_names` -- the names a format can hold (:mod:`.names`): an export never refuses a name, it
+  writes a deterministic legal one, logs one warning line and lists the mapping in the output.
 
 Fidelity: bounds are written as computed, as decimals that read back as the same doubles (UMB: the
 doubles themselves). Only ``epsilon`` changes a bound (see :mod:`._epsilon`), and every export then says
 so: in a header comment (PRISM language, DRN), the UMB index, or a ``.note`` file beside formats that
-allow no comments (PRISM explicit, bmdp-tool).
+allow no comments (PRISM explicit, bmdp-tool). Every file is written atomically (:mod:`bmdp_mc.atomic`).
 """
 
 from __future__ import annotations
@@ -22,11 +24,13 @@ from ._common import ExportError, warn_zero_lower
 from ._epsilon import raise_zero_lower
 from .bmdp_tool import read_bmdp_tool, write_bmdp_tool
 from .drn import write_drn
-from .explicit import read_explicit, write_explicit
+from .explicit import explicit_paths, read_explicit, write_explicit
+from .names import Renaming, legal_names
 from .prism import write_prism
 from .umb import write_umb
 
-__all__ = ["export", "FORMATS", "ExportError", "read_explicit", "read_bmdp_tool"]
+__all__ = ["export", "output_files", "FORMATS", "ExportError", "Renaming", "legal_names", "read_explicit",
+           "read_bmdp_tool"]
 
 _WRITERS = {
     "prism": write_prism,
@@ -77,3 +81,12 @@ def export(
         warn_zero_lower(model, format)
     options = {"terminal_label": terminal_label, "pad_actions": pad_actions} if format == "bmdp-tool" else {}
     return _WRITERS[format](model, path, note=note, **options)
+
+
+def output_files(path: str | os.PathLike, format: str) -> list[Path]:
+    """Every file an export to ``path`` in ``format`` may write (note files included)."""
+    if format == "explicit":
+        tra, lab, sta = explicit_paths(path)
+        return [tra, lab, sta, tra.parent / (tra.name + ".note")]
+    path = Path(path)
+    return [path, path.parent / (path.name + ".note")] if format == "bmdp-tool" else [path]
