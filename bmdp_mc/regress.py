@@ -3,8 +3,11 @@
 A manifest is a TOML file (see README, "Regression suites")::
 
     [defaults]                      # optional; applies to every case that does not set the key
-    tolerance = 1e-6                # absolute, default 1e-6
+    tolerance = 1e-6                # absolute, default 1e-6 (0 when only rtol is set)
+    rtol = 1e-5                     # relative, default 0; a value passes when either tolerance holds
     engines = ["native", "storm"]   # default: both, i.e. cross-checked
+    constants = { K = 2 }           # PRISM constants, merged with a case's own (used where a case's
+                                    # model or property has them)
 
     [[case]]
     name = "robot-grid"             # unique
@@ -19,7 +22,8 @@ A manifest is a TOML file (see README, "Regression suites")::
     density = 100                   # build options, only with `workspace`
     spec = "F(p1 & X F p9)"         # co-safe LTL over region names; the case checks Pmax of it
 
-A case *fails* when a value lies outside its expected value +- tolerance (``drift``), when native
+A case *fails* when a value lies outside its expected value +- tolerance (``drift``: more than
+``max(tolerance, rtol * |expected|)`` away), when native
 and Storm disagree by the rule of ``check --engine both`` (``disagree``), or when checking raises an
 error (``error``). A malformed manifest raises :class:`ManifestError` naming the case and the field.
 """
@@ -53,6 +57,7 @@ __all__ = [
     "parse_manifest",
     "run_manifest",
     "run_case",
+    "case_constants",
     "format_table",
     "junit_xml",
     "updated_text",
@@ -61,6 +66,7 @@ __all__ = [
     "ENGINES",
     "DEFAULT_TOLERANCE",
     "judge",
+    "within",
     "CASE_KEYS",
 ]
 
@@ -71,9 +77,10 @@ DEFAULT_TOLERANCE = 1e-6
 #: Keys a ``[[case]]`` table may have.
 CASE_KEYS: tuple[str, ...] = (
     "name", "model", "property", "abstraction", "workspace", "density", "triangles", "directions", "spec",
-    "lower", "upper", "tolerance", "engines",
+    "lower", "upper", "tolerance", "rtol", "engines", "constants",
 )
-_DEFAULT_KEYS = ("tolerance", "engines")
+_DEFAULT_KEYS = ("tolerance", "rtol", "engines", "constants")
+_CONSTANT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _TOP_KEYS = ("defaults", "case")
 _BUILD_KEYS = ("density", "triangles", "directions")
 
@@ -91,6 +98,9 @@ class Case:
     """One case of a manifest, validated; paths are absolute.
 
     Exactly one of ``model`` (with ``prop``, the manifest's ``property``), ``abstraction`` or ``workspace`` (with ``spec``) is set.
+    ``constants`` are the case's own ``constants`` merged over those of ``[defaults]``; the names in
+    ``default_constants`` came from ``[defaults]`` only and are passed only where the model or the
+    property has them.
     """
 
     name: str
@@ -104,6 +114,9 @@ class Case:
     upper: float | None = None
     tolerance: float = DEFAULT_TOLERANCE
     engines: tuple[str, ...] = ENGINES
+    rtol: float = 0.0
+    constants: tuple[tuple[str, bool | int | float], ...] = ()
+    default_constants: frozenset[str] = frozenset()
 
     @property
     def engine(self) -> str:
@@ -163,8 +176,13 @@ def parse_manifest(text: str, path: str | Path) -> Manifest:
     if not isinstance(defaults, dict):
         raise ManifestError(f"{where}: 'defaults' must be a table")
     _no_unknown(defaults, _DEFAULT_KEYS, f"{where}: [defaults]", "key")
-    default_tol = _tolerance(defaults.get("tolerance", DEFAULT_TOLERANCE), f"{where}: [defaults]")
-    default_engines = _engines(defaults.get("engines", list(ENGINES)), f"{where}: [defaults]")
+    here = f"{where}: [defaults]"
+    default = {
+        "tolerance": _tolerance(defaults["tolerance"], here) if "tolerance" in defaults else None,
+        "rtol": _tolerance(defaults["rtol"], here, "rtol") if "rtol" in defaults else None,
+        "engines": _engines(defaults.get("engines", list(ENGINES)), here),
+        "constants": _constants(defaults.get("constants", {}), here),
+    }
     tables = raw.get("case")
     if not isinstance(tables, list) or not tables:
         raise ManifestError(f"{where}: no cases; add at least one [[case]] table")
@@ -180,7 +198,7 @@ def parse_manifest(text: str, path: str | Path) -> Manifest:
         if name in seen:
             raise ManifestError(f"{label}: field 'name': duplicate case name")
         seen.add(name)
-        cases.append(_case(table, path.parent, label, default_tol, default_engines))
+        cases.append(_case(table, path.parent, label, default))
     return Manifest(path=path, text=text, cases=tuple(cases), raw=raw)
 
 
@@ -191,7 +209,7 @@ def _no_unknown(table: Mapping, allowed: Iterable[str], where: str, what: str) -
             raise ManifestError(f"{where}: unknown {what} {key!r}; allowed: {', '.join(allowed)}")
 
 
-def _case(table: dict, base: Path, label: str, tol: float, engines: tuple[str, ...]) -> Case:
+def _case(table: dict, base: Path, label: str, default: dict[str, Any]) -> Case:
     _no_unknown(table, CASE_KEYS, label, "field")
     sources = [k for k in ("model", "abstraction", "workspace") if k in table]
     if len(sources) != 1:
@@ -213,10 +231,19 @@ def _case(table: dict, base: Path, label: str, tol: float, engines: tuple[str, .
             if source != "workspace":
                 raise ManifestError(f"{label}: field {key!r}: only allowed with 'workspace'")
             build.append((key, _positive(table[key], f"{label}: field {key!r}", integer=key != "density")))
+    if "constants" in table and source != "model":
+        raise ManifestError(f"{label}: field 'constants': only allowed with 'model' (PRISM-language constants)")
+    own = _constants(table.get("constants", {}), label)
+    tol = _tolerance(table["tolerance"], label) if "tolerance" in table else default["tolerance"]
+    rtol = _tolerance(table["rtol"], label, "rtol") if "rtol" in table else default["rtol"]
+    rtol = 0.0 if rtol is None else rtol
+    if tol is None:  # a relative tolerance alone is not widened by the absolute default
+        tol = 0.0 if rtol > 0 else DEFAULT_TOLERANCE
     lower = _expected(table, "lower", label)
     upper = _expected(table, "upper", label)
-    if lower is not None and upper is not None and lower > upper:
-        raise ManifestError(f"{label}: field 'lower': expected lower {lower!r} > expected upper {upper!r}")
+    if lower is not None and upper is not None and lower > upper and not within(lower, upper, tol, rtol):
+        raise ManifestError(f"{label}: field 'lower': expected lower {lower!r} > expected upper {upper!r} "
+                            f"by more than the tolerance")
     return Case(
         name=table["name"],
         model=file if source == "model" else None,
@@ -227,8 +254,11 @@ def _case(table: dict, base: Path, label: str, tol: float, engines: tuple[str, .
         build=tuple(build),
         lower=lower,
         upper=upper,
-        tolerance=_tolerance(table["tolerance"], label) if "tolerance" in table else tol,
-        engines=_engines(table["engines"], label) if "engines" in table else engines,
+        tolerance=tol,
+        rtol=rtol,
+        engines=_engines(table["engines"], label) if "engines" in table else default["engines"],
+        constants=tuple({**dict(default["constants"]), **dict(own)}.items()),
+        default_constants=frozenset(dict(default["constants"])) - frozenset(dict(own)),
     )
 
 
@@ -245,10 +275,30 @@ def _file(value: Any, base: Path, where: str) -> Path:
     return path
 
 
-def _tolerance(value: Any, where: str) -> float:
+def _tolerance(value: Any, where: str, key: str = "tolerance") -> float:
     if not _is_number(value) or not math.isfinite(value) or value < 0:
-        raise ManifestError(f"{where}: field 'tolerance': must be a finite number >= 0, got {value!r}")
+        raise ManifestError(f"{where}: field {key!r}: must be a finite number >= 0, got {value!r}")
     return float(value)
+
+
+def _constants(value: Any, where: str) -> tuple[tuple[str, bool | int | float], ...]:
+    """A ``constants`` table: PRISM identifiers to numbers or booleans, as ``check --const`` takes them."""
+    if not isinstance(value, dict):
+        raise ManifestError(f"{where}: field 'constants': must be a table such as {{ K = 2, p = 0.1 }}, got {value!r}")
+    for name, v in value.items():
+        if not _CONSTANT_NAME.match(name):
+            raise ManifestError(f"{where}: field 'constants': {name!r} is not a PRISM identifier")
+        if not (isinstance(v, bool) or _is_number(v) and math.isfinite(v)):
+            raise ManifestError(f"{where}: field 'constants': value of {name!r} must be a number or a boolean, got {v!r}")
+    return tuple(value.items())
+
+
+def within(got: float, want: float, tolerance: float, rtol: float = 0.0) -> bool:
+    """True when ``|got - want| <= max(tolerance, rtol * |want|)``: either tolerance holds.
+
+    numpy's ``isclose`` adds the two instead (``atol + rtol * |want|``), at most twice as wide.
+    """
+    return abs(got - want) <= max(tolerance, rtol * abs(want))
 
 
 def _engines(value: Any, where: str) -> tuple[str, ...]:
@@ -296,7 +346,8 @@ class CaseResult:
     """The outcome of one case.
 
     ``lower``/``upper`` are the values of the first engine run (native when listed); ``diff`` is the
-    largest distance to an expected value (None without expected values); ``storm_lower``,
+    largest distance to an expected value (None without expected values); ``constants`` those passed to
+    the check; ``storm_lower``,
     ``storm_upper``, ``max_abs_diff`` and ``comparison`` come from ``check``'s cross-check when both
     engines ran.
     """
@@ -316,6 +367,8 @@ class CaseResult:
     comparison: str | None = None
     seconds: float = 0.0
     message: str = ""
+    rtol: float = 0.0
+    constants: tuple[tuple[str, bool | int | float], ...] = ()
 
     @property
     def failed(self) -> bool:
@@ -331,6 +384,8 @@ class CaseResult:
             "upper": self.upper,
             "expected": {"lower": self.expected_lower, "upper": self.expected_upper},
             "tolerance": self.tolerance,
+            "rtol": self.rtol,
+            "constants": dict(self.constants),
             "diff": self.diff,
             "engines": list(self.engines),
             "storm_lower": self.storm_lower,
@@ -352,8 +407,10 @@ def judge(case: Case, lower: float, upper: float, *, agree: bool | None = None, 
         if want is not None:
             d = abs(got - want)
             diffs.append(d)
-            if not d <= case.tolerance:
-                drifted.append(f"{key} {got!r} outside expected {want!r} +- {case.tolerance:g} (diff {d:.3g})")
+            if not within(got, want, case.tolerance, case.rtol):
+                bound = max(case.tolerance, case.rtol * abs(want))
+                rule = f" (tolerance {case.tolerance:g}, rtol {case.rtol:g})" if case.rtol else ""
+                drifted.append(f"{key} {got!r} outside expected {want!r} +- {bound:.3g}{rule} (diff {d:.3g})")
     status, message = PASS, ""
     if drifted:
         status, message = DRIFT, "; ".join(drifted)
@@ -366,7 +423,7 @@ def judge(case: Case, lower: float, upper: float, *, agree: bool | None = None, 
         )
     return CaseResult(
         name=case.name, status=status, lower=lower, upper=upper, expected_lower=case.lower,
-        expected_upper=case.upper, tolerance=case.tolerance, diff=max(diffs) if diffs else None,
+        expected_upper=case.upper, tolerance=case.tolerance, rtol=case.rtol, diff=max(diffs) if diffs else None,
         engines=case.engines, message=message, **extra,
     )
 
@@ -374,7 +431,8 @@ def judge(case: Case, lower: float, upper: float, *, agree: bool | None = None, 
 def _error(case: Case, exc: Exception, seconds: float = 0.0) -> CaseResult:
     return CaseResult(
         name=case.name, status=ERROR, expected_lower=case.lower, expected_upper=case.upper,
-        tolerance=case.tolerance, engines=case.engines, seconds=seconds, message=f"{type(exc).__name__}: {exc}",
+        tolerance=case.tolerance, rtol=case.rtol, engines=case.engines, seconds=seconds,
+        message=f"{type(exc).__name__}: {exc}",
     )
 
 
@@ -386,19 +444,47 @@ def run_case(case: Case, abstraction: Any = None) -> CaseResult:
     from . import checking
 
     start = time.perf_counter()
+    constants: tuple = ()
     try:
         model = case.model if case.model is not None else abstraction.imdp
-        result = checking.check(model, case.checked_property, engine=case.engine)
+        constants = case_constants(case)
+        result = checking.check(model, case.checked_property, engine=case.engine, constants=dict(constants))
     except Exception as exc:  # reported per case, never aborts the suite
-        return _error(case, exc, time.perf_counter() - start)
+        return replace(_error(case, exc, time.perf_counter() - start), constants=constants)
     seconds = float(result.seconds.get("total", time.perf_counter() - start))
     if case.engine != "both":
-        return judge(case, float(result.lower), float(result.upper), seconds=seconds)
+        return judge(case, float(result.lower), float(result.upper), seconds=seconds, constants=constants)
     return judge(
-        case, float(result.lower), float(result.upper), agree=result.agrees,
+        case, float(result.lower), float(result.upper), agree=result.agrees, constants=constants,
         storm_lower=float(result.storm_lower), storm_upper=float(result.storm_upper),
         max_abs_diff=float(result.max_abs_diff), comparison=str(result.comparison), seconds=seconds,
     )
+
+
+def case_constants(case: Case) -> tuple[tuple[str, bool | int | float], ...]:
+    """The constants a case passes to :func:`bmdp_mc.check`: its own, and those of ``[defaults]`` that its
+    model (a PRISM-language file) or its property has; a case's own unused constant stays, and ``check``
+    refuses it as a typo."""
+    if not case.default_constants:
+        return case.constants
+    used = _identifiers(case.checked_property)
+    if case.model is not None:
+        from .checking import FORMATS
+        from .io.stormpy_models import import_stormpy, read_prism
+
+        if FORMATS.get(case.model.suffix.lower()) is read_prism:
+            used |= {c.name for c in import_stormpy().parse_prism_program(str(case.model)).constants}
+    return tuple((k, v) for k, v in case.constants if k not in case.default_constants or k in used)
+
+
+def _identifiers(text: str) -> set[str]:
+    from .errors import PropertyError
+    from .state_formula import tokenize
+
+    try:
+        return {tok.text for tok in tokenize(text) if tok.kind == "id"}
+    except PropertyError:  # check reports it
+        return set()
 
 
 def _build_key(case: Case) -> tuple | None:
@@ -582,8 +668,10 @@ def junit_xml(manifest: Manifest, run: Run) -> str:
             tag = "error" if r.status == ERROR else "failure"
             ET.SubElement(tc, tag, {"message": r.message, "type": r.status}).text = r.message
         case = cases[r.name]
+        consts = ",".join(f"{k}={str(v).lower() if isinstance(v, bool) else v!r}" for k, v in r.constants)
         ET.SubElement(tc, "system-out").text = (
-            f"{case.source}\n{case.checked_property}\nengines: {', '.join(r.engines)}\n"
+            f"{case.source}\n{case.checked_property}\n" + (f"constants: {consts}\n" if consts else "")
+            + f"engines: {', '.join(r.engines)}\n"
             f"lower = {r.lower!r}\nupper = {r.upper!r}"
             + (f"\nstorm: [{r.storm_lower!r}, {r.storm_upper!r}] ({r.comparison})" if r.storm_lower is not None else "")
         )
@@ -675,7 +763,7 @@ def update_values(run: Run) -> dict[str, dict[str, float]]:
         keys = {
             key: got
             for key, got, want in (("lower", r.lower, r.expected_lower), ("upper", r.upper, r.expected_upper))
-            if want is None or not abs(got - want) <= r.tolerance
+            if want is None or not within(got, want, r.tolerance, r.rtol)
         }
         if keys:
             out[r.name] = keys

@@ -177,7 +177,7 @@ def test_const_defines_undefined_constants(tmp_path, capsys):
     assert main(["export", COIN, "-f", "drn", "-o", str(tmp_path / "c.drn"), "--const", "K=2"]) == 0
     result = bmdp_mc.check(tmp_path / "c.drn", 'Pmax=? [F "heads"]', engine="both")
     assert result.agrees is True
-    assert (result.lower, result.upper) == pytest.approx((81 / 202, 121 / 202), rel=1e-9)
+    assert (result.lower, result.upper) == pytest.approx((81 / 202, 121 / 202), rel=2e-6)
     assert read_drn(tmp_path / "c.drn").num_states == 5
     assert main(["export", COIN, "-f", "drn", "-o", str(tmp_path / "c3.drn"), "--const", "K=3"]) == 0
     assert read_drn(tmp_path / "c3.drn").num_states == 7

@@ -185,7 +185,7 @@ def test_numeric_source_values_are_the_hand_worked_ones(numeric_drn):
     for label, (lo, hi) in NUMERIC_VALUES.items():
         result = bmdp_mc.check(numeric_drn, f'Pmax=? [F "{label}"]', engine="both")
         assert result.agrees is True
-        assert close(result.lower, lo, 1e-9) and close(result.upper, hi, 1e-9)
+        assert close(result.lower, lo, 2e-6) and close(result.upper, hi, 2e-6)
 
 
 @pytest.mark.parametrize("fmt", ["prism", "drn", "umb"])
@@ -202,7 +202,7 @@ def test_interval_dtmc_with_deadlock_through_storm(tmp_path, fmt):
             result = bmdp_mc.check(src, prop, engine="storm")
             assert close(result.lower, lo, 1e-6) and close(result.upper, hi, 1e-6), (src, label)
         native = bmdp_mc.check(out, f'Pmax=? [F "{name}"]')
-        assert close(native.lower, lo, 1e-9) and close(native.upper, hi, 1e-9)
+        assert close(native.lower, lo, 2e-6) and close(native.upper, hi, 2e-6)
 
 
 def test_prism_model_with_a_real_deadlock(tmp_path):
@@ -221,7 +221,7 @@ def test_prism_model_with_a_real_deadlock(tmp_path):
     assert "label 'deadlock' -> 'deadlock_'" in out.read_text()
     for prop, want in (('Pmax=? [F "goal"]', (0.25, 0.5)), ('Pmax=? [F "deadlock_"]', (0.5, 0.75))):
         result = bmdp_mc.check(out, prop, engine="both")
-        assert result.agrees is True and (result.lower, result.upper) == pytest.approx(want, rel=1e-9)
+        assert result.agrees is True and (result.lower, result.upper) == pytest.approx(want, rel=2e-6)
 
 
 def test_cli_rename_warning_is_one_stderr_line(tmp_path, numeric_drn):

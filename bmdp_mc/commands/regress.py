@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from .. import regress
+from ..atomic import refuse_overwrite, write_file
 
 __all__ = ["register", "run"]
 
@@ -41,16 +42,19 @@ def _positive(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the manifest; returns 1 if any case failed, else 0."""
+    """Run the manifest; returns 1 if any case failed, else 0. The manifest (``--update``) and the JUnit
+    report are written atomically."""
     manifest = regress.load_manifest(args.manifest)
+    if args.junit:  # before the run: a report must not overwrite the manifest or a case's file
+        refuse_overwrite([args.junit], [args.manifest, *(c.source for c in manifest.cases)])
     outcome = regress.run_manifest(manifest, jobs=args.jobs)
     if args.update:
         text = regress.updated_text(manifest, regress.update_values(outcome))
         if text != manifest.text:
-            args.manifest.write_text(text, encoding="utf-8")
+            write_file(args.manifest, text)
         outcome = regress.accept_updates(outcome)
     if args.junit:
-        args.junit.write_text(regress.junit_xml(manifest, outcome), encoding="utf-8")
+        write_file(args.junit, regress.junit_xml(manifest, outcome))
     if args.json:
         print(json.dumps(regress.results_json(manifest, outcome), indent=2))
     else:
