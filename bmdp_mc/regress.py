@@ -289,7 +289,9 @@ def _constants(value: Any, where: str) -> tuple[tuple[str, bool | int | float], 
         if not _CONSTANT_NAME.match(name):
             raise ManifestError(f"{where}: field 'constants': {name!r} is not a PRISM identifier")
         if not (isinstance(v, bool) or _is_number(v) and math.isfinite(v)):
-            raise ManifestError(f"{where}: field 'constants': value of {name!r} must be a number or a boolean, got {v!r}")
+            raise ManifestError(
+                f"{where}: field 'constants': value of {name!r} must be a number or a boolean, got {v!r}"
+            )
     return tuple(value.items())
 
 

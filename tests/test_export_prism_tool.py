@@ -120,7 +120,8 @@ def test_random_graph_preserving_imdp(tmp_path, fmt):
     model = random_imdp(150 if fmt == "prism" else 600, seed=21, choices=3, successors=3, exits=0.05)
     out = tmp_path / ("m.prism" if fmt == "prism" else "m.tra")
     export(model, out, fmt)
-    assert_same_values(prism_values(prism_args(fmt, out), ["goal", "trap"], tmp_path), native_values(model, ["goal", "trap"]))
+    labels = ["goal", "trap"]
+    assert_same_values(prism_values(prism_args(fmt, out), labels, tmp_path), native_values(model, labels))
 
 
 def test_zero_lower_bounds_with_epsilon(tmp_path):

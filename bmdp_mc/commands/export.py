@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-
 from typing import Mapping
 
 from ..atomic import refuse_overwrite

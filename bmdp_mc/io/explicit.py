@@ -47,7 +47,8 @@ def explicit_paths(path: str | os.PathLike) -> tuple[Path, Path, Path]:
 
 def write_explicit(model: IMDP, path: str | os.PathLike, *, note: str | None = None) -> list[Path]:
     """Write ``model`` as ``.tra``/``.lab``/``.sta`` (plus ``.tra.note`` with ``note`` and renamed names, if
-    any); returns the paths. The files are written atomically, all or none."""
+    any); returns the paths. Each file is written atomically, and all of them before the first is renamed
+    into place."""
     tra, lab, sta = explicit_paths(path)
     extra = tra.parent / (tra.name + ".note")
     action_names, labels, renamed = export_names(model, "explicit", str(extra))

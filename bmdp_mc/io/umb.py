@@ -15,8 +15,8 @@ Files written (the same names and types as Storm's own ``export_to_umb`` uses fo
   Storm uses as the label name.
 
 The ``epsilon`` note and the list of renamed names (only a label ``init`` of other states than the
-initial one: UMB holds any name) go into ``model-data.comment`` of ``index.json``. Rewards and state valuations are
-not written. Everything is assembled with numpy in memory and written in one go.
+initial one: UMB holds any name) go into ``model-data.comment`` of ``index.json``. Rewards and state
+valuations are not written. Everything is assembled with numpy in memory and written in one go.
 """
 
 from __future__ import annotations
