@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import BinaryIO, Iterable, Iterator, Mapping
 
 from .errors import BmdpError
 
-__all__ = ["write_file", "write_files", "same_file", "refuse_overwrite", "OutputError"]
+__all__ = ["write_file", "write_files", "atomic_output", "same_file", "refuse_overwrite", "OutputError"]
 
 
 class OutputError(BmdpError, ValueError):
@@ -48,6 +49,22 @@ def write_files(contents: Mapping[Path, str | bytes]) -> list[Path]:
             if os.path.exists(tmp):
                 os.unlink(tmp)
     return [Path(p) for p in contents]
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
+    """A binary file to write ``path``'s contents to; renamed into place when the block ends without error,
+    removed otherwise (for writers that stream, such as :mod:`tarfile`)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as out:
+            yield out
+        os.chmod(tmp, _mode_for(path))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def _mode_for(path: Path) -> int:

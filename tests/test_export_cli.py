@@ -253,3 +253,20 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_streamed_umb_output_is_atomic(tmp_path, monkeypatch):
+    """The UMB archive is streamed into a temporary file: a failure leaves the old archive and no temporary."""
+    import tarfile as tarfile_module
+
+    model = bmdp_mc.checking.load_model(EXAMPLE)
+    bmdp_mc.export(model, tmp_path / "m.umb", "umb")
+    before = (tmp_path / "m.umb").read_bytes()
+
+    def broken_addfile(self, info, fileobj=None):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(tarfile_module.TarFile, "addfile", broken_addfile)
+    with pytest.raises(OSError):
+        bmdp_mc.export(model.with_labels({"goal": ~model.labels["goal"]}), tmp_path / "m.umb", "umb")
+    assert [p.name for p in tmp_path.iterdir()] == ["m.umb"] and (tmp_path / "m.umb").read_bytes() == before

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..atomic import write_file
+from ..atomic import atomic_output
 from ..imdp import IMDP
 from ._common import export_names, header_lines
 
@@ -82,12 +82,11 @@ def write_umb(model: IMDP, path: str | os.PathLike, *, note: str | None = None) 
     }
     if aps:
         index["annotations"] = {"aps": aps}
-    archive = io.BytesIO()
-    with tarfile.open(fileobj=archive, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+    with atomic_output(path) as out, tarfile.open(fileobj=out, mode="w", format=tarfile.USTAR_FORMAT) as tar:
         _add(tar, "index.json", json.dumps(index, indent=2).encode("utf-8"))
         for name, data in files.items():
             _add(tar, name, data)
-    return [write_file(path, archive.getvalue())]
+    return [path]
 
 
 def ap_identifiers(names) -> list[str]:
