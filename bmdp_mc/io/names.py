@@ -122,6 +122,8 @@ def legal_names(model: IMDP, fmt: str) -> tuple[tuple[str, ...], dict[str, np.nd
     ``labels`` the user labels (without the built-in ``init`` of the initial state and an empty
     ``deadlock``) under their written names, in model order.
     """
+    if fmt not in _RULES:
+        raise ValueError(f"format {fmt!r} holds no names; formats with names: {', '.join(_RULES)}")
     rules = _RULES[fmt]
     labels = {
         name: mask for name, mask in model.labels.items()
