@@ -16,6 +16,8 @@ __all__ = [
     "NotCoSafeError",
     "WorkspaceError",
     "AbstractionFileError",
+    "UsageError",
+    "ResourceError",
 ]
 
 
@@ -65,3 +67,12 @@ class WorkspaceError(BmdpError, ValueError):
 
 class AbstractionFileError(BmdpError):
     """An abstraction file is unreadable, of another format version, or corrupt."""
+
+
+class UsageError(BmdpError, ValueError):
+    """The command line asks for something impossible (an output path that is an input, a bad option value)."""
+
+
+class ResourceError(BmdpError):
+    """Work refused before it starts because it would exceed a memory, time or size budget; the message
+    gives the estimate and the option that raises the budget."""

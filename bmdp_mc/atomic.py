@@ -1,0 +1,82 @@
+"""Atomic output files: write to a temporary file in the target's folder, then rename it into place.
+
+An interrupted or failed write leaves the previous file at the target path intact and no partial file
+behind; a reader never sees a half-written output. Every command that writes a file goes through
+:func:`atomic_path` (or the two ``write_*_atomic`` shortcuts), and refuses an output path that names
+one of its inputs with :func:`refuse_same_path` before doing any work.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import UsageError
+
+__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "refuse_same_path", "same_file"]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path in ``path``'s folder; on success it is renamed to ``path``, on failure removed.
+
+    The temporary name keeps ``path``'s suffix (so writers that pick a format from it still work) and
+    starts with a dot. The renamed file gets the usual permissions (0666 minus the umask), not the
+    0600 of a fresh temporary file. A missing target folder raises :class:`FileNotFoundError`.
+    """
+    target = Path(path)
+    folder = target.parent
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=folder)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
+    """Write ``text`` to ``path`` atomically (UTF-8 unless told otherwise)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding=encoding)
+
+
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether ``a`` and ``b`` name the same file (following symbolic links; hard links count)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(a).resolve(strict=False) == Path(b).resolve(strict=False)
+
+
+def refuse_same_path(output: str | os.PathLike[str] | None, *inputs: str | os.PathLike[str] | None) -> None:
+    """Raise :class:`~bmdp_mc.errors.UsageError` if ``output`` names the same file as any of ``inputs``.
+
+    ``None`` entries (an option not given) are skipped, so callers can pass optional paths directly.
+    """
+    if output is None:
+        return
+    for inp in inputs:
+        if inp is not None and same_file(output, inp):
+            raise UsageError(f"output {output} is the input file {inp}; choose another output path")
