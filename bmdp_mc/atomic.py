@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .errors import UsageError
 
-__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "refuse_same_path", "same_file"]
+__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "refuse_same_path", "same_file", "check_output"]
 
 
 def _umask() -> int:
@@ -80,3 +80,19 @@ def refuse_same_path(output: str | os.PathLike[str] | None, *inputs: str | os.Pa
     for inp in inputs:
         if inp is not None and same_file(output, inp):
             raise UsageError(f"output {output} is the input file {inp}; choose another output path")
+
+
+def check_output(output: str | os.PathLike[str] | None, *inputs: str | os.PathLike[str] | None) -> None:
+    """Before any work: refuse an ``output`` that is one of ``inputs`` (:func:`refuse_same_path`), a
+    folder, or inside a folder that does not exist or cannot be written (:class:`UsageError`)."""
+    if output is None:
+        return
+    refuse_same_path(output, *inputs)
+    target = Path(output)
+    if target.is_dir():
+        raise UsageError(f"output {output} is a folder; give a file path")
+    folder = target.parent
+    if not folder.is_dir():
+        raise UsageError(f"output {output}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"output {output}: folder {folder} is not writable")

@@ -38,6 +38,7 @@ from .io.stormpy_models import read_drn, read_prism, read_prism_with_constants, 
 from .properties import Property, parse_property
 from .props_file import PropsFile, read_props_file
 from .state_formula import StateFormula, tokenize
+from .textfile import read_text
 
 if TYPE_CHECKING:
     from .product import Product
@@ -209,10 +210,7 @@ def check_file(
     start = perf_counter()
     imdp, known = (model, {}) if isinstance(model, IMDP) else _load(model, constants)
     load = 0.0 if imdp is model else perf_counter() - start
-    try:
-        text = Path(props).read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PropertyError(f"{props}: cannot read the properties file: {exc}") from None
+    text = read_text(props, error=PropertyError, kind="a properties text file")
     _check_constants(constants, known.keys(), _identifiers(text))
     parsed = read_props_file(props, {**known, **(constants or {})})
     known = {**known, **(constants or {}), **parsed.constants}

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import atomic_path
+from .errors import UsageError
 from .triangulation import Triangulation
 from .workspace import Workspace
 
@@ -19,6 +21,7 @@ __all__ = [
     "draw_workspace",
     "draw_triangulation",
     "save_figure",
+    "image_format",
     "plot_workspace",
     "OBSTACLE_COLOR",
     "REGION_COLOR",
@@ -80,10 +83,24 @@ def draw_triangulation(ax: Any, tri: Triangulation, *, color: str = "0.6", linew
     ax.triplot(mesh, color=color, linewidth=linewidth, zorder=1)
 
 
+def image_format(path: str | Path) -> str:
+    """The image format named by ``path``'s suffix (``png`` when it has none); a suffix matplotlib
+    cannot write raises :class:`~bmdp_mc.errors.UsageError` naming the formats it can."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    suffix = Path(path).suffix.lower().lstrip(".") or "png"
+    known = FigureCanvasBase.get_supported_filetypes()
+    if suffix not in known:
+        raise UsageError(f"{path}: cannot write images of type {suffix!r}; use one of: {', '.join(sorted(known))}")
+    return suffix
+
+
 def save_figure(fig: Any, path: str | Path, *, dpi: int = 150) -> Path:
-    """Write the figure as PNG (or the format of the suffix) and return the path."""
+    """Write the figure (atomically) as PNG or the format of the suffix, and return the path."""
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    fmt = image_format(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=fmt)
     return path
 
 

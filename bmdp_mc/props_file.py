@@ -23,6 +23,7 @@ from typing import Mapping
 from .errors import PropertyError
 from .properties import Property, parse_property
 from .state_formula import ExpressionParser, StateFormula, Token, constant_value, tokenize
+from .textfile import read_text
 
 __all__ = ["PropsFile", "read_props_file", "parse_props"]
 
@@ -49,10 +50,7 @@ class PropsFile:
 def read_props_file(path: str | os.PathLike, constants: Mapping[str, object] | None = None) -> PropsFile:
     """Read and parse a properties file; ``constants`` give values to undefined ones (and the model's)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PropertyError(f"{path}: cannot read the properties file: {exc}") from None
+    text = read_text(path, error=PropertyError, kind="a properties text file")
     return parse_props(text, constants, source=str(path))
 
 

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from .errors import BmdpError
+from .textfile import read_text
 
 __all__ = [
     "ManifestError",
@@ -141,12 +142,9 @@ class Manifest:
 def load_manifest(path: str | Path) -> Manifest:
     """Read and validate a manifest file; raises :class:`ManifestError`."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ManifestError(f"{path}: manifest not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
+    if not path.exists():
+        raise ManifestError(f"{path}: manifest not found")
+    text = read_text(path, error=ManifestError, kind="a TOML manifest")
     return parse_manifest(text, path)
 
 

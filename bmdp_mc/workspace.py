@@ -37,6 +37,7 @@ from shapely.validation import explain_validity
 
 from .errors import WorkspaceError
 from .ltl.ast import KEYWORDS as LTL_KEYWORDS  # words reserved by the co-safe LTL syntax
+from .textfile import read_text
 
 __all__ = ["Robot", "Workspace", "load_workspace", "parse_workspace", "LTL_KEYWORDS", "FORMAT_KEYS"]
 
@@ -168,7 +169,7 @@ def load_workspace(path: str | Path) -> Workspace:
         One line per problem found, each prefixed with the file name.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, error=WorkspaceError, kind="a workspace JSON file")
     try:
         data = json.loads(text, object_pairs_hook=_JSONObject)
     except json.JSONDecodeError as exc:

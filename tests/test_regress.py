@@ -325,7 +325,7 @@ def test_malformed_manifest_exits_2_naming_case_and_field(tmp_path, capsys):
     assert "\n" not in err and "case 'zero-lower-bound': field 'tolerance'" in err
     with pytest.raises(SystemExit) as info:
         cli(path, "--jobs", "0")
-    assert info.value.code == 2 and "--jobs: must be a positive integer" in capsys.readouterr().err
+    assert info.value.code == 2 and "--jobs: must be at least 1, got 0" in capsys.readouterr().err
 
 
 def test_update_round_trip(tmp_path, capsys):

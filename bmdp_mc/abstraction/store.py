@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..errors import AbstractionFileError, BmdpError
 from ..imdp import IMDP
 from ..npzfile import read_members, typed_meta
@@ -48,7 +49,7 @@ _ARRAYS = {
 
 
 def save(abstraction: Abstraction, path: str | Path) -> None:
-    """Write ``abstraction`` to ``path`` (one uncompressed ``.npz`` file, written as given)."""
+    """Write ``abstraction`` to ``path`` (one uncompressed ``.npz`` file, written as given, atomically)."""
     a, m, t = abstraction, abstraction.imdp, abstraction.triangulation
     label_names = list(m.labels)
     meta = {
@@ -79,7 +80,7 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
         "chain_policy": a.policy,
         "chain_exits": a.exits,
     }
-    with open(path, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(
             f,
             format=np.array(FORMAT),

@@ -34,11 +34,14 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """Plan, print the value ranges and timings, write the policy file if asked."""
     from ..abstraction import load
+    from ..atomic import atomic_path, check_output
     from ..planning import plan
 
+    check_output(args.output, args.abstraction)
     result = plan(load(args.abstraction), args.spec, start=args.start)
     if args.output:
-        result.save(args.output)
+        with atomic_path(args.output) as tmp:
+            result.save(tmp)
     if args.json:
         print(json.dumps({"abstraction": str(args.abstraction), **result.to_json(),
                           "policy_file": args.output}))

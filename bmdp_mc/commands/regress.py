@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 
 from .. import regress
+from ..atomic import check_output, write_text_atomic
+from .argtypes import positive_int
 
 __all__ = ["register", "run"]
 
@@ -26,31 +28,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--update", action="store_true", help="write the current values into the manifest where expected values are missing or drifted")
     p.add_argument("--junit", metavar="FILE", type=Path, help="also write JUnit XML to FILE")
     p.add_argument("--json", action="store_true", help="print the per-case results as JSON instead of a table")
-    p.add_argument("--jobs", metavar="J", type=_positive, default=1, help="run cases in J processes (default 1)")
+    p.add_argument("--jobs", metavar="J", type=positive_int, default=1, help="run cases in J processes (default 1)")
     p.set_defaults(run=run)
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the manifest; returns 1 if any case failed, else 0."""
+    check_output(args.junit, args.manifest)
     manifest = regress.load_manifest(args.manifest)
     outcome = regress.run_manifest(manifest, jobs=args.jobs)
     if args.update:
         text = regress.updated_text(manifest, regress.update_values(outcome))
         if text != manifest.text:
-            args.manifest.write_text(text, encoding="utf-8")
+            write_text_atomic(args.manifest, text)
         outcome = regress.accept_updates(outcome)
     if args.junit:
-        args.junit.write_text(regress.junit_xml(manifest, outcome), encoding="utf-8")
+        write_text_atomic(args.junit, regress.junit_xml(manifest, outcome))
     if args.json:
         print(json.dumps(regress.results_json(manifest, outcome), indent=2))
     else:

@@ -8,22 +8,12 @@ import argparse
 import json
 import sys
 
-from .show import _positive_int
+from .argtypes import nonnegative_int, positive_float, positive_int
 
 __all__ = ["register", "run"]
 
 #: Optional baseline methods: flag name -> module under bmdp_mc.baselines.
 BASELINES = ("smr", "imdp")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
-    return value
 
 
 def register(subparsers) -> None:
@@ -33,16 +23,16 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("run", help="the main job: warehouse, phiG and phiS, table and plots",
                               description=__doc__.splitlines()[0])
     p.add_argument("--workspace", default=DEFAULT_WORKSPACE, metavar="JSON", help=f"map (default {DEFAULT_WORKSPACE})")
-    p.add_argument("--runs", type=_positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed of the simulations (default 0)")
+    p.add_argument("--runs", type=positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="random seed of the simulations (default 0)")
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default out/)")
-    p.add_argument("--density", type=_positive_float, default=750.0, metavar="D",
+    p.add_argument("--density", type=positive_float, default=750.0, metavar="D",
                    help="chain nodes per unit area of the abstraction (default 750)")
-    p.add_argument("--triangles", type=_positive_int, metavar="N", help="target triangle count (default: the map's)")
-    p.add_argument("--jobs", type=_positive_int, metavar="J", help="processes for the abstraction (default: all cores)")
+    p.add_argument("--triangles", type=positive_int, metavar="N", help="target triangle count (default: the map's)")
+    p.add_argument("--jobs", type=positive_int, metavar="J", help="processes for the abstraction (default: all cores)")
     for name in BASELINES:
         p.add_argument(f"--with-{name}", action="store_true", help=f"add the {name.upper()} baseline's rows")
-    p.add_argument("--imdp-seconds", type=_positive_float, default=60.0, metavar="T",
+    p.add_argument("--imdp-seconds", type=positive_float, default=60.0, metavar="T",
                    help="wall-clock budget of each iMDP run, per spec (default 60)")
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
     p.set_defaults(run=run)

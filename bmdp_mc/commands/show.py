@@ -8,18 +8,10 @@ import numpy as np
 
 from ..triangulation import DEFAULT_MIN_ANGLE, triangulate
 from ..workspace import load_workspace
+from ..atomic import check_output
+from .argtypes import positive_int
 
 __all__ = ["register", "run"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def _angle(text: str) -> float:
@@ -39,7 +31,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("workspace", metavar="WORKSPACE", help="workspace JSON file")
     p.add_argument("-o", "--output", metavar="PNG", help="write the map with its triangulation to this image")
-    p.add_argument("--triangles", type=_positive_int, metavar="N", help="target triangle count (default: the map's)")
+    p.add_argument("--triangles", type=positive_int, metavar="N", help="target triangle count (default: the map's)")
     p.add_argument("--min-angle", type=_angle, default=DEFAULT_MIN_ANGLE, metavar="DEG",
                    help=f"minimum triangle angle in degrees (default {DEFAULT_MIN_ANGLE:g})")
     p.set_defaults(run=run)
@@ -47,6 +39,11 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print a summary of the workspace and its triangulation; write the plot if asked."""
+    if args.output:
+        from ..plotting import image_format
+
+        check_output(args.output, args.workspace)
+        image_format(args.output)
     ws = load_workspace(args.workspace)
     tri = triangulate(ws, triangles=args.triangles, min_angle=args.min_angle)
     x0, y0, x1, y1 = ws.bounds.bounds

@@ -7,7 +7,7 @@ import argparse
 import json
 
 from ..simulation import MAX_TIME
-from .show import _positive_int
+from .argtypes import nonnegative_int, positive_float, positive_int
 
 __all__ = ["register", "run"]
 
@@ -18,11 +18,11 @@ def register(subparsers) -> None:
                               description=__doc__.splitlines()[0])
     p.add_argument("abstraction", metavar="ABSTRACTION", help="abstraction file the policy was planned on")
     p.add_argument("policy", metavar="POLICY", help="policy file written by `bmdp-mc plan -o`")
-    p.add_argument("--runs", type=_positive_int, default=1000, metavar="N", help="number of runs (default 1000)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--runs", type=positive_int, default=1000, metavar="N", help="number of runs (default 1000)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--policy", dest="which", choices=("pessimistic", "optimistic"), default="pessimistic",
                    help="which policy of the file to execute (default pessimistic)")
-    p.add_argument("--max-time", type=float, default=MAX_TIME, metavar="T",
+    p.add_argument("--max-time", type=positive_float, default=MAX_TIME, metavar="T",
                    help=f"time cap in seconds of robot time; runs still going count as timeouts (default {MAX_TIME:g})")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)

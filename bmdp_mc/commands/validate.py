@@ -12,6 +12,7 @@ import json
 
 from ..abstraction import load
 from ..abstraction.validate import START_MODES, validate
+from .argtypes import fraction, nonnegative_float, nonnegative_int, positive_float, positive_int
 
 __all__ = ["register", "run"]
 
@@ -25,14 +26,14 @@ def register(subparsers) -> None:
         "(triangle, action) pairs and compare exit frequencies with the intervals and the chain's prediction.",
     )
     p.add_argument("file", metavar="FILE", help="abstraction file (from bmdp-mc abstract)")
-    p.add_argument("--pairs", type=int, default=100, metavar="P", help="random (triangle, action) pairs (default 100)")
-    p.add_argument("--paths", type=int, default=2000, metavar="K", help="simulated paths per pair (default 2000)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
-    p.add_argument("--dt", type=float, default=1e-3, help="Euler-Maruyama time step (default 0.001)")
+    p.add_argument("--pairs", type=positive_int, default=100, metavar="P", help="random (triangle, action) pairs (default 100)")
+    p.add_argument("--paths", type=positive_int, default=2000, metavar="K", help="simulated paths per pair (default 2000)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--dt", type=positive_float, default=1e-3, help="Euler-Maruyama time step (default 0.001)")
     p.add_argument("--start", choices=START_MODES, default="uniform",
                    help="start points: uniform in the triangle (default) or random chain nodes")
-    p.add_argument("--min-share", type=float, default=0.99, help="required share inside the intervals (default 0.99)")
-    p.add_argument("--max-gap", type=float, default=0.03, help="allowed largest prediction gap (default 0.03)")
+    p.add_argument("--min-share", type=fraction, default=0.99, help="required share inside the intervals (default 0.99)")
+    p.add_argument("--max-gap", type=nonnegative_float, default=0.03, help="allowed largest prediction gap (default 0.03)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(run=run)
 

@@ -26,6 +26,7 @@ import numpy as np
 from ..errors import InvalidModelError, ModelLoadError
 from ..imdp import IMDP
 from ._common import ExportError, float_strings, header_lines
+from ..textfile import read_text
 
 __all__ = ["write_bmdp_tool", "read_bmdp_tool", "terminal_label_of"]
 
@@ -98,10 +99,7 @@ def read_bmdp_tool(path: str | os.PathLike, *, terminal_label: str = "goal", ini
     The format has no initial state; ``initial`` is used (default state 0).
     """
     path = Path(path)
-    try:
-        tokens = path.read_text().split()
-    except OSError as exc:
-        raise ModelLoadError(f"{path}: {exc.strerror or exc}") from None
+    tokens = read_text(path, error=ModelLoadError, kind="a bmdp-tool text file").split()
     try:
         n, k, nt = int(tokens[0]), int(tokens[1]), int(tokens[2])
         terminal = np.array(tokens[3:3 + nt], dtype=np.int64)

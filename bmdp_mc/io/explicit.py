@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import InvalidModelError, ModelLoadError
 from ..imdp import IMDP
 from ._common import check_identifiers, float_strings, header_lines, user_labels
+from ..textfile import read_text
 
 __all__ = ["write_explicit", "read_explicit", "explicit_paths"]
 
@@ -90,10 +91,7 @@ def read_explicit(path: str | os.PathLike) -> IMDP:
     the choices of its state (as when Storm reads an unlabelled choice).
     """
     tra, lab, _ = explicit_paths(path)
-    try:
-        text = tra.read_text()
-    except OSError as exc:
-        raise ModelLoadError(f"{tra}: {exc.strerror or exc}") from None
+    text = read_text(tra, error=ModelLoadError, kind="a PRISM explicit .tra text file")
     head, _, body = text.partition("\n")
     try:
         n, m, t = (int(x) for x in head.split())
@@ -163,7 +161,7 @@ def _rows(body: str, t: int, tra: Path) -> list:
 
 
 def _read_labels(lab: Path, n: int) -> tuple[dict[str, np.ndarray], int]:
-    lines = lab.read_text().splitlines()
+    lines = read_text(lab, error=ModelLoadError, kind="a PRISM explicit .lab text file").splitlines()
     names = {int(i): name for i, name in _LABEL.findall(lines[0] if lines else "")}
     masks = {name: np.zeros(n, dtype=bool) for name in names.values()}
     for no, line in enumerate(lines[1:], start=2):

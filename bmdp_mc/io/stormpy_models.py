@@ -30,6 +30,8 @@ import numpy as np
 
 from ..errors import InvalidModelError, ModelLoadError
 from ..imdp import IMDP, Rewards
+from ..textfile import read_text
+from .prescan import check_drn_text, check_prism_text
 
 __all__ = ["import_stormpy", "condense", "read_prism", "read_prism_with_constants", "read_drn", "read_umb", "from_storm"]
 
@@ -57,6 +59,7 @@ def read_prism_with_constants(
     """:func:`read_prism`, plus the values of all the model's constants (given and defined in the file)."""
     sp = import_stormpy()
     with _storm_errors(path):
+        check_prism_text(read_text(path, error=ModelLoadError, kind="a PRISM-language text file"), str(path), constants)
         program = sp.parse_prism_program(str(path))
         undefined = [c.name for c in program.constants if not c.defined]
         given = {name: value for name, value in (constants or {}).items() if name in undefined}
@@ -93,6 +96,7 @@ def read_drn(path: str | os.PathLike) -> IMDP:
     options = sp.io.DirectEncodingParserOptions()
     options.build_choice_labeling = True
     with _storm_errors(path):
+        check_drn_text(read_text(path, error=ModelLoadError, kind="a DRN text file"), str(path))
         model = sp.build_model_from_drn[sp.Interval](str(path), options=options)
     return from_storm(model, source=path)
 
