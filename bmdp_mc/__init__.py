@@ -12,7 +12,8 @@ Table of contents (data flows one way):
 * :mod:`bmdp_mc.planning`, :mod:`bmdp_mc.simulation` -- policies for robots and their closed-loop runs;
 * :mod:`bmdp_mc.io` -- exports and readers of PRISM, DRN, UMB and bmdp-tool formats.
 
-Heavy dependencies (stormpy, matplotlib) are imported lazily.
+Heavy dependencies (numpy, stormpy, matplotlib) are imported lazily, so that ``bmdp-mc`` handles a
+Ctrl-C from its first moment (see docs/errors.md).
 """
 
 from __future__ import annotations
@@ -20,12 +21,12 @@ from __future__ import annotations
 import importlib
 
 from .errors import BmdpError
-from .imdp import IMDP
 
 __version__ = "0.1.0"
 
 #: Public names resolved on first use: name -> module that defines it.
 _LAZY = {
+    "IMDP": "bmdp_mc.imdp",
     "check": "bmdp_mc.checking",
     "check_file": "bmdp_mc.checking",
     "Result": "bmdp_mc.checking",

@@ -17,7 +17,7 @@ import traceback
 
 from .errors import BmdpError
 
-__all__ = ["main", "build_parser", "EXIT_USAGE", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_PIPE"]
+__all__ = ["main", "entry", "build_parser", "EXIT_USAGE", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_PIPE"]
 
 #: Exit status of bad input, files, resources or usage.
 EXIT_USAGE = 2
@@ -122,5 +122,23 @@ def _fail(prog: str, exc: BaseException, debug: bool, status: int, text: str | N
     return status
 
 
+def entry() -> None:
+    """The ``bmdp-mc`` console script: :func:`main`, then exit with its status.
+
+    After Ctrl-C the process ends with ``os._exit(130)``: a plain ``sys.exit`` would let CPython turn
+    the exit into death by SIGINT whenever the interrupt had passed through an ``eval`` in a library
+    being imported, so the status would depend on where the Ctrl-C landed.
+    """
+    status = main()
+    if status == EXIT_INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..errors import BmdpError
+from ..parallel import parallel_map
 from ..progress import progress_bar
 from ..triangulation import triangulate
 from ..workspace import Workspace, load_workspace
@@ -128,24 +128,7 @@ def build(
          float(margin), s)
         for s in range(0, n, BATCH)
     ]
-    outputs = []
-    if jobs == 1 or len(tasks) == 1:
-        for task in tasks:
-            outputs.append(_solve_star(task))
-            if report:
-                report(len(outputs), len(tasks))
-    else:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-            futures = [pool.submit(_solve_star, task) for task in tasks]
-            try:
-                for future in futures:
-                    outputs.append(future.result())
-                    if report:
-                        report(len(outputs), len(tasks))
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
+    outputs = parallel_map(_solve_star, tasks, jobs=jobs, report=report)
     nodes = [x for out in outputs for x in out[0]]
     policies = [x for out in outputs for x in out[1]]
     exits = [x for out in outputs for x in out[2]]

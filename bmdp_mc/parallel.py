@@ -1,0 +1,99 @@
+"""Ordered parallel map over worker processes that stops cleanly on Ctrl-C or an error.
+
+Workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process group): only the main process sees
+the :class:`KeyboardInterrupt`, terminates the workers and re-raises, so the command returns at once
+with no worker tracebacks and no process left asleep. SIGINT is blocked while the workers start, so
+none of them can be interrupted before it has learnt to ignore it; a Ctrl-C in that moment is
+delivered to the main process right after. A worker that dies (e.g. killed for lack of memory) is a
+:class:`~bmdp_mc.errors.ResourceError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, TypeVar
+
+from .errors import ResourceError
+
+__all__ = ["parallel_map"]
+
+T = TypeVar("T")
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    main = threading.current_thread() is threading.main_thread()
+    if main:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        if main:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the workers now (Python 3.14 has a public method for it)."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate()
+    else:
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            with contextlib.suppress(Exception):
+                process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def parallel_map(fn: Callable[[Any], T], tasks: Sequence[Any], *, jobs: int,
+                 report: Callable[[int, int], None] | None = None) -> list[T]:
+    """``[fn(t) for t in tasks]`` in up to ``jobs`` processes (in this process when ``jobs`` is 1 or
+    there is one task); ``report(done, total)`` after each result, in task order."""
+    total = len(tasks)
+    if jobs <= 1 or total <= 1:
+        out = []
+        for task in tasks:
+            out.append(fn(task))
+            if report:
+                report(len(out), total)
+        return out
+    pool = ProcessPoolExecutor(max_workers=min(jobs, total), initializer=_ignore_sigint)
+    try:
+        with _sigint_blocked():
+            futures = [pool.submit(fn, task) for task in tasks]
+        out = []
+        for future in futures:
+            out.append(future.result())
+            if report:
+                report(len(out), total)
+    except BrokenProcessPool:
+        _cleanup(pool)
+        raise ResourceError(
+            "a worker process died (killed by the system, most often for lack of memory); "
+            "use fewer processes (--jobs) or a smaller problem"
+        ) from None
+    except BaseException:
+        _cleanup(pool)
+        raise
+    pool.shutdown(wait=True)
+    return out
+
+
+def _cleanup(pool: ProcessPoolExecutor) -> None:
+    """:func:`_stop`, shielded from a second Ctrl-C in the main thread."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        _stop(pool)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
