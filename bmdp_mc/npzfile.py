@@ -4,13 +4,50 @@ the ``format`` member that names the file kind and its version."""
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["read_members", "typed_meta"]
+__all__ = ["read_members", "typed_meta", "check_member_sizes", "MemberSizeError"]
+
+
+class MemberSizeError(ValueError):
+    """A member of an archive claims more data than the archive holds."""
+
+
+def check_member_sizes(path: str | Path) -> None:
+    """Check, before reading any array, that every ``.npy`` member's header (shape x item size) fits in
+    the bytes the member really has, and that no member claims more bytes than the archive file holds
+    (both stored and compressed members); raises :class:`MemberSizeError` naming the member.
+
+    This keeps a damaged or hostile header (e.g. a shape of 10**12 doubles) from asking for terabytes.
+    """
+    size = Path(path).stat().st_size
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            stored = info.compress_type == zipfile.ZIP_STORED
+            if info.compress_size > size or (stored and info.file_size != info.compress_size):
+                raise MemberSizeError(f"member {info.filename!r} claims {info.file_size} bytes, more than the archive holds")
+            if not info.filename.endswith(".npy"):
+                continue
+            with archive.open(info) as f:
+                try:
+                    version = np.lib.format.read_magic(f)
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(f, max_header_size=10_000)
+                except (ValueError, SyntaxError, EOFError, OSError) as exc:
+                    raise MemberSizeError(f"member {info.filename!r} has a bad array header ({exc})") from None
+                header = f.tell()
+            claimed = math.prod(shape) * dtype.itemsize
+            if claimed > info.file_size - header:
+                raise MemberSizeError(
+                    f"member {info.filename!r} claims shape {shape} of {dtype} ({claimed} bytes), "
+                    f"but holds {info.file_size - header} bytes"
+                )
 
 
 def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception]) -> dict[str, np.ndarray]:
@@ -23,11 +60,14 @@ def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception
     if path.is_file() and not zipfile.is_zipfile(path):
         raise error(f"{path}: not {kind} (not an .npz archive)")
     try:
+        check_member_sizes(path)
         with np.load(path, allow_pickle=False) as data:
             members = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise error(f"{path}: no such file") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except MemberSizeError as exc:
+        raise error(f"{path}: not {kind} ({exc})") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as exc:
         raise error(f"{path}: not {kind} ({exc})") from None
     found = members.get("format")
     if found is None or found.dtype.kind != "U" or found.shape != ():
