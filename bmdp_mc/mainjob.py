@@ -8,7 +8,7 @@ by defining ``main_job_rows(context: Context, specs: dict[str, str]) -> list[Row
 The abstraction is cached as ``DIR/cache/abstraction-<key>.npz``, ``key`` hashing the workspace digest,
 the build options, the abstraction file format and the version of the construction
 (:data:`~bmdp_mc.abstraction.build.CONSTRUCTION`, with the default margin); it is rebuilt only when one
-of them changes. The
+of them changes; an unreadable entry (e.g. truncated by a full disk) is rebuilt with a one-line notice. The
 abstraction time in the table is the build's wall time, stored in the file (so a cached run reports
 the time of the build that made it). Before the first plan a one-line formula is translated and a
 two-state model solved once, so that loading the LTL parser and the solver's compiled kernels (one-time
@@ -28,13 +28,14 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from .errors import BmdpError
+from .atomic import atomic_path, write_text_atomic
+from .errors import AbstractionFileError, BmdpError
 from .workspace import Workspace, load_workspace
 
 if TYPE_CHECKING:
     from .abstraction import Abstraction
 
-__all__ = ["SPECS", "DEFAULT_WORKSPACE", "Row", "Context", "cached_abstraction", "bmdp_rows", "run_main_job",
+__all__ = ["SPECS", "DEFAULT_WORKSPACE", "COMPLETE", "Row", "Context", "cached_abstraction", "cache_path", "bmdp_rows", "run_main_job",
            "format_table"]
 
 #: The paper's tasks.
@@ -43,6 +44,8 @@ SPECS: dict[str, str] = {
     "phiS": "F((p1|p3) & X F((p2|p4) & X F((p5|p6|p7|p8) & X F p9)))",
 }
 DEFAULT_WORKSPACE = "models/warehouse.json"
+#: Written last into the output folder, after every other file is complete (removed when a run starts).
+COMPLETE = "complete"
 #: Simulated paths drawn per spec.
 PLOTTED_PATHS = 20
 
@@ -101,18 +104,26 @@ def cached_abstraction(ws: Workspace, cache: Path, *, density: float, triangles:
     (built and stored there when missing); returns (abstraction, True when it came from the cache)."""
     from .abstraction import build, load
 
-    key = _cache_key(ws, {"density": float(density), "triangles": triangles})
-    path = cache / f"abstraction-{key}.npz"
+    path = cache_path(ws, cache, density=density, triangles=triangles)
     if path.exists():
-        log(f"abstraction: cached {path}")
-        return load(path), True
+        try:
+            abstraction = load(path)
+        except AbstractionFileError as exc:  # e.g. truncated by a full disk: rebuild it
+            log(f"abstraction: rebuilding the unreadable cache entry ({exc})")
+        else:
+            log(f"abstraction: cached {path}")
+            return abstraction, True
     log(f"abstraction: building {ws.name} at density {density:g} (cache {path})")
     abstraction = build(ws, density=density, triangles=triangles, jobs=jobs, progress=sys.stderr.isatty())
     cache.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    abstraction.save(tmp)
-    tmp.replace(path)
+    abstraction.save(path)  # atomic: an interrupted save leaves no entry
     return abstraction, False
+
+
+def cache_path(ws: Workspace, cache: Path, *, density: float, triangles: int | None = None) -> Path:
+    """The cache entry of the abstraction of ``ws`` at ``density`` and ``triangles`` under ``cache``."""
+    key = _cache_key(ws, {"density": float(density), "triangles": triangles})
+    return cache / f"abstraction-{key}.npz"
 
 
 #: Solver kernels of the main job's plans: the compiled ones (when numba is installed), loaded once by
@@ -152,7 +163,8 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
         plans = [plan(abstraction, spec, kernels=PLAN_KERNELS) for _ in range(PLAN_REPEATS)]
         result = plans[-1]
         policy_seconds = float(np.median([p.policy_seconds for p in plans]))
-        result.save(context.out / f"{name}_policy.npz")
+        with atomic_path(context.out / f"{name}_policy.npz") as tmp:
+            result.save(tmp)
         context.log(f"{name}: planned in {policy_seconds:.4f} s (median of {PLAN_REPEATS}); "
                     f"pessimistic {result.pessimistic}")
         # seed + index: independent samples per spec (the specs' routes may coincide)
@@ -209,18 +221,22 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
                  methods: tuple[str, ...] = ("bmdp",), specs: dict[str, str] | None = None,
                  options: dict[str, Any] | None = None,
                  log: Callable[[str], None] = lambda s: None) -> list[Row]:
-    """Run the main job; writes ``table.md``, ``results.json`` and the plots into ``out``; ``options``
-    go to the methods (:attr:`Context.options`)."""
+    """Run the main job; writes ``table.md``, ``results.json`` and the plots into ``out`` (each file
+    atomically), and last the marker file :data:`COMPLETE` (removed first: a folder without it holds an
+    interrupted or failed run); ``options`` go to the methods (:attr:`Context.options`)."""
     started = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    (out / COMPLETE).unlink(missing_ok=True)  # the folder is incomplete until the marker is rewritten
     ws = load_workspace(workspace)
     context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles)
     specs = dict(SPECS if specs is None else specs)
     producers = [_method(m) for m in methods]  # fail on an unknown method before any work
     rows = [row for producer in producers for row in producer(context, specs)]
-    (out / "table.md").write_text(format_table(rows) + "\n")
-    (out / "results.json").write_text(json.dumps(
+    write_text_atomic(out / "table.md", format_table(rows) + "\n")
+    write_text_atomic(out / "results.json", json.dumps(
         {"workspace": str(workspace), "runs": runs, "seed": seed, "density": density, "triangles": triangles,
          "seconds": time.perf_counter() - started, "rows": [r.to_json() for r in rows]}, indent=1))
+    write_text_atomic(out / COMPLETE, json.dumps({"finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                                  "files": sorted(p.name for p in out.iterdir() if p.is_file())}) + "\n")
     return rows

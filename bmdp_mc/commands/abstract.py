@@ -1,4 +1,4 @@
-"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--margin M] [--jobs J]``: build and
+"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--margin M] [--jobs J] [--max-memory SIZE]``: build and
 save the BMDP abstraction of a workspace."""
 
 from __future__ import annotations
@@ -11,9 +11,11 @@ from ..abstraction.build import DEFAULT_DENSITY, DEFAULT_DIRECTIONS
 from ..abstraction.boundary import MARGIN
 from ..abstraction.chain import DIRECTION_COUNTS
 from ..atomic import check_output
-from .argtypes import nonnegative_float, positive_float, positive_int
+from ..workspace import load_workspace
+from .argtypes import byte_size, format_bytes, nonnegative_float, positive_float, positive_int
+from .budget import MEMORY_SHARE, check_build, default_max_memory, estimate_build
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "add_max_memory"]
 
 
 def register(subparsers) -> None:
@@ -36,14 +38,25 @@ def register(subparsers) -> None:
                    help="the intervals bound the exit probabilities of start points at least M lattice spacings "
                    f"from the triangle's edges; smaller M: wider intervals (default {MARGIN:g})")
     p.add_argument("--jobs", type=positive_int, default=None, metavar="J", help="worker processes (default: all cores)")
+    add_max_memory(p)
     p.set_defaults(run=run)
+
+
+def add_max_memory(p: argparse.ArgumentParser) -> None:
+    """The ``--max-memory`` option of the commands that build an abstraction."""
+    p.add_argument("--max-memory", type=byte_size, default=None, metavar="SIZE",
+                   help="refuse a build whose estimated memory exceeds SIZE, e.g. 8G (default: "
+                   f"{MEMORY_SHARE:.0%} of this machine's memory, {format_bytes(default_max_memory())})")
 
 
 def run(args: argparse.Namespace) -> int:
     """Build, save, print the one-line summary."""
     check_output(args.output, args.workspace)
+    ws = load_workspace(args.workspace)
+    estimate = estimate_build(ws, args.density, args.triangles, args.jobs)
+    check_build(estimate, args.max_memory or default_max_memory())
     abstraction = build(
-        args.workspace,
+        ws,
         density=args.density,
         triangles=args.triangles,
         directions=args.directions,

@@ -6,6 +6,8 @@ import argparse
 import json
 
 from ..ltl import parse, to_dfa
+from ..ltl.dfa import DEFAULT_MAX_STATES
+from .argtypes import positive_int
 
 __all__ = ["register", "run"]
 
@@ -20,13 +22,15 @@ def register(subparsers) -> None:
     form.add_argument("--json", action="store_true",
                       help="print states, initial, accepting, propositions and transitions as JSON")
     form.add_argument("--dot", action="store_true", help="print the automaton in Graphviz dot syntax")
+    p.add_argument("--max-dfa-states", type=positive_int, default=DEFAULT_MAX_STATES, metavar="N",
+                   help=f"refuse automata with more than N states (default {DEFAULT_MAX_STATES:,})")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Print the DFA of ``args.formula`` as a table, JSON or dot."""
     formula = parse(args.formula)
-    dfa = to_dfa(formula)
+    dfa = to_dfa(formula, max_states=args.max_dfa_states)
     if args.json:
         print(json.dumps(dfa.as_dict(), indent=2))
     elif args.dot:

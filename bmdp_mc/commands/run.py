@@ -8,6 +8,7 @@ import argparse
 import json
 import sys
 
+from .abstract import add_max_memory
 from .argtypes import nonnegative_int, positive_float, positive_int
 
 __all__ = ["register", "run"]
@@ -35,13 +36,35 @@ def register(subparsers) -> None:
     p.add_argument("--imdp-seconds", type=positive_float, default=60.0, metavar="T",
                    help="wall-clock budget of each iMDP run, per spec (default 60)")
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
+    add_max_memory(p)
     p.set_defaults(run=run)
+
+
+def _check_before_work(args: argparse.Namespace) -> None:
+    """Refuse, before any work, a map that lacks the specs' regions or a build over the memory budget."""
+    from pathlib import Path
+
+    from ..errors import WorkspaceError
+    from ..ltl import parse
+    from ..mainjob import SPECS, cache_path
+    from ..workspace import load_workspace
+    from .budget import check_build, default_max_memory, estimate_build
+
+    ws = load_workspace(args.workspace)
+    for name, spec in SPECS.items():
+        missing = sorted(set(parse(spec).propositions) - set(ws.region_names))
+        if missing:
+            raise WorkspaceError(f"{args.workspace}: {name} needs the regions {', '.join(missing)}, which the map "
+                                 f"does not have (its regions: {', '.join(ws.region_names) or 'none'})")
+    if not cache_path(ws, Path(args.out) / "cache", density=args.density, triangles=args.triangles).exists():
+        check_build(estimate_build(ws, args.density, args.triangles, args.jobs), args.max_memory or default_max_memory())
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the main job and print its table (or JSON)."""
     from ..mainjob import format_table, run_main_job
 
+    _check_before_work(args)
     methods = ("bmdp", *(name for name in BASELINES if getattr(args, f"with_{name}")))
     rows = run_main_job(args.workspace, out=args.out, runs=args.runs, seed=args.seed, density=args.density,
                         triangles=args.triangles, jobs=args.jobs, methods=methods, options={"imdp_seconds": args.imdp_seconds},

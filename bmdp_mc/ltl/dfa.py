@@ -26,7 +26,11 @@ from .nnf import normalise
 from .parser import parse
 from .progression import Automaton, explore
 
-__all__ = ["DFA", "to_dfa"]
+__all__ = ["DFA", "to_dfa", "DEFAULT_MAX_STATES"]
+
+
+#: Default limit on a DFA's states (:func:`to_dfa`, ``bmdp-mc dfa --max-dfa-states``).
+DEFAULT_MAX_STATES = 100_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +190,7 @@ def _distinct_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return values[first], inverse.reshape(-1)
 
 
-def to_dfa(formula: str | Formula) -> DFA:
+def to_dfa(formula: str | Formula, *, max_states: int | None = DEFAULT_MAX_STATES) -> DFA:
     """The minimal complete DFA of good prefixes of a syntactically co-safe LTL formula.
 
     Parameters
@@ -194,6 +198,8 @@ def to_dfa(formula: str | Formula) -> DFA:
     formula
         Formula text (see :func:`bmdp_mc.ltl.parse`) or a parsed :class:`Formula`.  The DFA's
         propositions are all those written in it, even ones that simplification removes.
+    max_states
+        Limit on the states of the automaton before minimisation (None: no limit).
 
     Raises
     ------
@@ -201,10 +207,12 @@ def to_dfa(formula: str | Formula) -> DFA:
         The text does not parse.
     NotCoSafeError
         The formula is not syntactically co-safe.
+    ResourceError
+        The automaton has more than ``max_states`` states (raised as soon as they are found).
     """
     tree = formula if isinstance(formula, Formula) else parse(formula)
     with _recursion_headroom(_size(tree)):
-        automaton = explore(normalise(tree), tree.propositions)
+        automaton = explore(normalise(tree), tree.propositions, max_states)
         return _assemble(automaton, minimise(automaton))
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..errors import ResourceError
 from .ast import And, Const, Finally, Formula, Next, Not, Or, Prop, StrongRelease, Until
 from .bdd import BDD
 
@@ -44,12 +45,14 @@ class Automaton:
         return len(self.propositions)
 
 
-def explore(formula: Formula, propositions: tuple[str, ...]) -> Automaton:
+def explore(formula: Formula, propositions: tuple[str, ...], max_states: int | None = None) -> Automaton:
     """The reachable automaton of ``formula`` (in co-safe negation normal form).
 
-    ``propositions`` (sorted, a superset of those of ``formula``) are the letter's propositions.
+    ``propositions`` (sorted, a superset of those of ``formula``) are the letter's propositions. More
+    than ``max_states`` reachable states (None: no limit) raise :class:`~bmdp_mc.errors.ResourceError`
+    as soon as they are found.
     """
-    return _Builder(formula, propositions).run()
+    return _Builder(formula, propositions).run(max_states)
 
 
 class _Builder:
@@ -152,7 +155,7 @@ class _Builder:
             self._frontier[root] = found
         return found
 
-    def run(self) -> Automaton:
+    def run(self, max_states: int | None = None) -> Automaton:
         initial = self.encode(self.formula)
         states, index = [initial], {initial: 0}
         roots: list[int] = []
@@ -164,6 +167,11 @@ class _Builder:
             succ = []
             for node in sorted(self.frontier(root)):
                 if node not in index:
+                    if max_states is not None and len(states) >= max_states:
+                        raise ResourceError(
+                            f"the automaton of this formula has more than {max_states:,} states; raise the "
+                            "limit with --max-dfa-states (time and memory grow with it) or split the task"
+                        )
                     index[node] = len(states)
                     states.append(node)
                 succ.append(index[node])

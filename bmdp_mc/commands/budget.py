@@ -1,0 +1,92 @@
+"""Size, memory and time of an abstraction build, estimated from the workspace and the density before
+any work, and refused above a memory budget (``--max-memory``).
+
+The chain has about ``free area x density`` nodes. Memory is a fixed cost per process, plus the
+result's arrays (per node) in the main process, plus per worker the transient data of one batch of
+triangles (per node of the batch). The constants were measured with ``/usr/bin/time -f %M`` on
+``bmdp-mc abstract --jobs 1`` (models/warehouse.json at density 750: 255k nodes, 165 MB peak;
+a 60-triangle map at densities 3000 and 12000: 33k and 132k nodes, 159 and 363 MB) and round the
+per-node costs up. The time estimate is rough (a factor of a few either way): it grows faster than
+the node count when triangles hold many nodes each.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+from ..abstraction.build import BATCH
+from ..errors import ResourceError
+from ..triangulation import DEFAULT_TRIANGLES
+from ..workspace import Workspace
+from .argtypes import format_bytes
+
+__all__ = ["BuildEstimate", "estimate_build", "check_build", "default_max_memory", "MEMORY_SHARE"]
+
+#: Fixed memory of one process (interpreter, numpy, scipy, the triangulation).
+PROCESS_BYTES = 100 * 2**20
+#: Memory of the result per chain node (nodes, per-choice policies and exit distributions, and copies).
+RESULT_BYTES_PER_NODE = 300
+#: Transient memory of a worker per chain node of the batch it is solving.
+BATCH_BYTES_PER_NODE = 5000
+#: Build seconds per chain node on one process (measured: 255k nodes in 34 s) ...
+SECONDS_PER_NODE = 1.3e-4
+#: ... up to this many nodes per triangle; beyond, the time per node grows as (k / this) ** 1.6.
+NODES_PER_TRIANGLE = 500
+#: Default budget: this share of the machine's physical memory.
+MEMORY_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class BuildEstimate:
+    """Estimated chain nodes, triangles, worker processes, peak memory (bytes) and wall time (seconds)."""
+
+    nodes: float
+    triangles: int
+    workers: int
+    memory: float
+    seconds: float
+
+    def describe(self) -> str:
+        """One phrase, e.g. ``about 255,000 chain nodes, 0.4 GiB of memory and 20 s``."""
+        nodes = f"{self.nodes:,.0f}" if self.nodes < 1e12 else f"{self.nodes:.2g}"
+        seconds = f"{self.seconds:.0f} s" if self.seconds < 1e7 else f"{self.seconds:.2g} s"
+        return f"about {nodes} chain nodes, {format_bytes(self.memory)} of memory and {seconds}"
+
+
+def default_max_memory() -> int:
+    """:data:`MEMORY_SHARE` of this machine's physical memory, in bytes (4 GiB where it is unknown)."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 4 * 2**30
+    return int(total * MEMORY_SHARE) if total > 0 else 4 * 2**30
+
+
+def estimate_build(ws: Workspace, density: float, triangles: int | None = None, jobs: int | None = None) -> BuildEstimate:
+    """The estimate for ``build(ws, density=density, triangles=triangles, jobs=jobs)``."""
+    count = int(triangles or ws.triangles or DEFAULT_TRIANGLES)
+    nodes = float(ws.free.area) * float(density)
+    batches = max(1, math.ceil(count / BATCH))
+    jobs = (os.cpu_count() or 1) if jobs is None else jobs
+    workers = 0 if jobs <= 1 or batches == 1 else min(jobs, batches)
+    batch_nodes = nodes * min(BATCH, count) / count
+    memory = (PROCESS_BYTES * (1 + workers) + nodes * RESULT_BYTES_PER_NODE
+              + max(workers, 1) * batch_nodes * BATCH_BYTES_PER_NODE)
+    per_triangle = nodes / count
+    seconds = nodes * SECONDS_PER_NODE * max(1.0, per_triangle / NODES_PER_TRIANGLE) ** 1.6 / max(workers, 1)
+    return BuildEstimate(nodes, count, max(workers, 1), memory, seconds)
+
+
+def check_build(estimate: BuildEstimate, max_memory: int, *, option: str = "--max-memory") -> None:
+    """Raise :class:`ResourceError` when the estimated memory exceeds ``max_memory`` bytes; the message
+    gives the estimate, the budget and the options that change them."""
+    if estimate.memory > max_memory:
+        raise ResourceError(
+            f"refusing to build: the abstraction would need {estimate.describe()} "
+            f"({estimate.triangles} triangles, {estimate.workers} process{'es' if estimate.workers > 1 else ''}), "
+            f"more than the memory budget of {format_bytes(max_memory)}; lower --density or --jobs, "
+            f"or raise the budget with {option}"
+            + (f" (e.g. {option} {math.ceil(estimate.memory / 2**30)}G)" if estimate.memory < 2**50 else "")
+        )
