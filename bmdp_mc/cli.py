@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(prog, exc, debug, EXIT_USAGE)
     except Exception as exc:  # a bug: one line, the traceback with --debug
         return _fail(prog, exc, debug, EXIT_INTERNAL,
-                     f"internal error: {type(exc).__name__}: {_message(exc)} (rerun with --debug for the traceback)")
+                     f"internal error: {type(exc).__name__}: {' '.join(_message(exc).split())} (rerun with --debug for the traceback)")
 
 
 def _fail(prog: str, exc: BaseException, debug: bool, status: int, text: str | None = None) -> int:
