@@ -4,9 +4,9 @@ any work, and refused above a memory budget (``--max-memory``).
 The chain has about ``free area x density`` nodes. Memory is a fixed cost per process, plus the
 result's arrays (per node) in the main process, plus per worker the transient data of one batch of
 triangles (per node of the batch). The constants were measured with ``/usr/bin/time -f %M`` on
-``bmdp-mc abstract --jobs 1`` (models/warehouse.json at density 750: 255k nodes, 165 MB peak;
-a 60-triangle map at densities 3000 and 12000: 33k and 132k nodes, 159 and 363 MB) and round the
-per-node costs up. The time estimate is rough (a factor of a few either way): it grows faster than
+``bmdp-mc abstract --jobs 1`` (models/warehouse.json at density 750: 255k nodes, 161 MiB peak;
+a 60-triangle map at densities 3000 and 12000: 33k and 132k nodes, 155 and 355 MiB) and round the
+per-node costs up (docs/errors.md has the table). The time estimate is rough (a factor of a few either way): it grows faster than
 the node count when triangles hold many nodes each.
 """
 

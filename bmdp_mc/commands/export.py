@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..atomic import refuse_same_path
+from ..atomic import check_output
 from ..imdp import IMDP
 from ..io import FORMATS, export
 
@@ -72,7 +72,7 @@ def load_source(source: str | Path, spec: str | None = None) -> IMDP:
 
 def run(args: argparse.Namespace) -> int:
     """Export SOURCE; prints one line per file written."""
-    refuse_same_path(args.output, args.source)
+    check_output(args.output, args.source)
     model = load_source(args.source, args.spec)
     written = export(
         model,
