@@ -27,7 +27,8 @@ from conftest import SMALL
 ROOT = Path(__file__).resolve().parents[1]
 CHAIN = (ROOT / "models" / "examples" / "interval_chain.prism").read_text()
 DRN = (ROOT / "models" / "examples" / "zero_lower_bound.drn").read_text()
-FOURTEEN = " & ".join(f"F p{i}" for i in range(1, 15))
+FOURTEEN = " & ".join(f"F p{i}" for i in range(1, 15))  # 16,384 states, 3**14 transitions
+SEQUENCE = "F(p1 & X F(p2 & X F(p3 & X F(p4 & X F(p5 & X F(p6 & X F p7))))))"  # 8 states, few transitions
 
 
 def _chain_with(bound: str, extra: str = "") -> str:
@@ -154,7 +155,8 @@ CASES = [
     ("abstract-1e9-coordinates", ["abstract", "far.json", "-o", "x.npz"], "refusing to build: the abstraction would need about", False),
     ("abstract-over-budget", ["abstract", "W.json", "-o", "x.npz", "--max-memory", "10M"], "raise the budget with --max-memory", False),
     ("run-over-budget", ["run", "--workspace", "far9.json", "--out", "runout"], "refusing to build", False),
-    ("dfa-state-limit", ["dfa", FOURTEEN, "--max-dfa-states", "1000"], "more than 1,000 states", False),
+    ("dfa-state-limit", ["dfa", SEQUENCE, "--max-dfa-states", "5"], "more than 5 states", False),
+    ("dfa-transition-limit", ["dfa", FOURTEEN, "--max-dfa-states", "20000"], "more than 200,000 transitions", False),
     # the main job's specs need regions the map lacks: refused before the build
     ("run-map-without-spec-regions", ["run", "--workspace", "W.json", "--out", "runout"], "phiG needs the regions p1", False),
 ]

@@ -20,7 +20,10 @@ from ..errors import ResourceError
 from .ast import And, Const, Finally, Formula, Next, Not, Or, Prop, StrongRelease, Until
 from .bdd import BDD
 
-__all__ = ["Automaton", "explore"]
+__all__ = ["Automaton", "explore", "TRANSITIONS_PER_STATE"]
+
+#: With a state limit N, exploration also stops beyond this many times N transitions.
+TRANSITIONS_PER_STATE = 10
 
 
 @dataclass
@@ -49,8 +52,10 @@ def explore(formula: Formula, propositions: tuple[str, ...], max_states: int | N
     """The reachable automaton of ``formula`` (in co-safe negation normal form).
 
     ``propositions`` (sorted, a superset of those of ``formula``) are the letter's propositions. More
-    than ``max_states`` reachable states (None: no limit) raise :class:`~bmdp_mc.errors.ResourceError`
-    as soon as they are found.
+    than ``max_states`` reachable states, or more than :data:`TRANSITIONS_PER_STATE` times as many
+    transitions (None: no limit), raise :class:`~bmdp_mc.errors.ResourceError` as soon as they are found
+    (the work per state grows with its successors: ``F p1 & ... & F p14`` has 16,384 states but
+    4,782,969 transitions).
     """
     return _Builder(formula, propositions).run(max_states)
 
@@ -160,7 +165,7 @@ class _Builder:
         states, index = [initial], {initial: 0}
         roots: list[int] = []
         successors: list[list[int]] = []
-        i = 0
+        i = edges = 0
         while i < len(states):
             root = self.progress(states[i])
             roots.append(root)
@@ -176,6 +181,13 @@ class _Builder:
                     states.append(node)
                 succ.append(index[node])
             successors.append(succ)
+            edges += len(succ)
+            if max_states is not None and edges > TRANSITIONS_PER_STATE * max_states:
+                raise ResourceError(
+                    f"the automaton of this formula has more than {TRANSITIONS_PER_STATE * max_states:,} "
+                    f"transitions ({TRANSITIONS_PER_STATE} per state allowed); raise the limit with "
+                    "--max-dfa-states (time and memory grow with it) or split the task"
+                )
             i += 1
         return Automaton(self.bdd, self.propositions, states, index, roots, successors,
                          _universal(states, successors))
