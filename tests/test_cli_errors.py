@@ -2,7 +2,7 @@
 problem, no traceback, every input file unchanged and no output left behind (issue 21).
 
 One row per case. The rows that feed Storm inputs which used to kill the process (SIGFPE in its parser)
-run in a child process, so that a regression fails the row instead of the test run.
+run in a forked child, so that a regression fails the row instead of the test run.
 """
 
 from __future__ import annotations
@@ -168,10 +168,10 @@ def _snapshot(folder: Path) -> dict[str, str]:
 
 
 def _run(argv: list[str], folder: Path, child: bool, capsys) -> tuple[int, str]:
+    """Run the CLI in ``folder``: (exit status, stderr). ``child``: in a forked child (Storm preloaded),
+    whose death by a signal is returned as 128 + the signal number."""
     if child:
-        proc = subprocess.run([sys.executable, "-m", "bmdp_mc.cli", *argv], cwd=folder, capture_output=True,
-                              text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
-        return proc.returncode, proc.stderr
+        return _run_forked(argv, folder)
     old = os.getcwd()
     os.chdir(folder)
     try:
@@ -182,6 +182,30 @@ def _run(argv: list[str], folder: Path, child: bool, capsys) -> tuple[int, str]:
     finally:
         os.chdir(old)
     return status, capsys.readouterr().err
+
+
+def _run_forked(argv: list[str], folder: Path) -> tuple[int, str]:
+    from bmdp_mc.io.stormpy_models import import_stormpy
+
+    import_stormpy()
+    rfd, wfd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: stderr into the pipe, stdout discarded
+        os.close(rfd)
+        status = 99
+        try:
+            sys.stderr = os.fdopen(wfd, "w")
+            sys.stdout = open(os.devnull, "w")
+            os.chdir(folder)
+            status = main(argv)
+            sys.stderr.flush()
+        finally:
+            os._exit(status)
+    os.close(wfd)
+    with os.fdopen(rfd) as f:
+        err = f.read()
+    _, status = os.waitpid(pid, 0)
+    return (128 + os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)), err
 
 
 @pytest.mark.parametrize("argv, expected, child", [c[1:] for c in CASES], ids=[c[0] for c in CASES])

@@ -64,37 +64,37 @@ class _Evaluator:
     def __init__(self, tokens: list[_Token], values: dict[str, float], source: str) -> None:
         self.tokens, self.values, self.source = tokens, values, source
 
-    def _fail(self, tok: _Token, what: str) -> None:
+    def fail(self, tok: _Token, what: str) -> None:
         raise ModelLoadError(
             f"{self.source}: line {tok.line}, column {tok.column}: {what} (Storm's parser would abort the process)"
         )
 
-    def _peek(self, i: int) -> str:
+    def peek(self, i: int) -> str:
         return self.tokens[i].text if i < len(self.tokens) else ""
 
     def expr(self, i: int) -> tuple[float, int]:
         value, i = self.term(i)
-        while self._peek(i) in ("+", "-"):
-            op = self._peek(i)
+        while self.peek(i) in ("+", "-"):
+            op = self.peek(i)
             rhs, i = self.term(i + 1)
             value = value + rhs if op == "+" else value - rhs
         return value, i
 
     def term(self, i: int) -> tuple[float, int]:
         value, i = self.unary(i)
-        while self._peek(i) in ("*", "/"):
-            op, at = self._peek(i), self.tokens[i]
+        while self.peek(i) in ("*", "/"):
+            op, at = self.peek(i), self.tokens[i]
             rhs, i = self.unary(i + 1)
             if op == "*":
                 value = value * rhs
             elif rhs == 0:
-                self._fail(at, "division by zero in a constant expression")
+                self.fail(at, "division by zero in a constant expression")
             else:
                 value = value / rhs
         return value, i
 
     def unary(self, i: int) -> tuple[float, int]:
-        if self._peek(i) == "-":
+        if self.peek(i) == "-":
             value, i = self.unary(i + 1)
             return -value, i
         return self.primary(i)
@@ -107,18 +107,18 @@ class _Evaluator:
             return float(tok.text), i + 1
         if tok.text == "(":
             value, i = self.expr(i + 1)
-            if self._peek(i) != ")":
+            if self.peek(i) != ")":
                 raise _Unknown
             return value, i + 1
-        if tok.kind == "name" and self._peek(i + 1) == "(":
+        if tok.kind == "name" and self.peek(i + 1) == "(":
             args, i = [], i + 2
             while True:
                 value, i = self.expr(i)
                 args.append(value)
-                if self._peek(i) == ",":
+                if self.peek(i) == ",":
                     i += 1
                     continue
-                if self._peek(i) != ")":
+                if self.peek(i) != ")":
                     raise _Unknown
                 return self._call(tok, args), i + 1
         if tok.kind == "name" and tok.text in self.values:
@@ -129,7 +129,7 @@ class _Evaluator:
         name = tok.text
         if name == "mod" and len(args) == 2:
             if args[1] == 0:
-                self._fail(tok, "mod(..., 0) in a constant expression")
+                self.fail(tok, "mod(..., 0) in a constant expression")
             return math.fmod(args[0], args[1])
         try:
             if name in ("min", "max") and args:
@@ -163,16 +163,16 @@ def check_prism_text(text: str, source: str, constants: Mapping[str, object] | N
     for i, tok in enumerate(tokens):
         if tok.text in ("const", "formula"):
             j = i + 1
-            if ev._peek(j) in ("int", "double", "bool"):
+            if ev.peek(j) in ("int", "double", "bool"):
                 j += 1
-            if j < len(tokens) and tokens[j].kind == "name" and ev._peek(j + 1) == "=":
+            if j < len(tokens) and tokens[j].kind == "name" and ev.peek(j + 1) == "=":
                 value, end = ev.value_at(j + 2, ev.expr)
-                if value is not None and ev._peek(end) == ";":
+                if value is not None and ev.peek(end) == ";":
                     values.setdefault(tokens[j].text, value)
     for i, tok in enumerate(tokens):
         if tok.text == "/":
             ev.value_at(i + 1, _checked_divisor(ev, tok))
-        elif tok.text == "mod" and ev._peek(i + 1) == "(":
+        elif tok.text == "mod" and ev.peek(i + 1) == "(":
             ev.value_at(i, ev.primary)
         elif tok.text == "[" and i > 0 and tokens[i - 1].text in ("->", "+"):
             _check_interval(ev, i)
@@ -182,7 +182,7 @@ def _checked_divisor(ev: _Evaluator, slash: _Token):
     def parse(i: int) -> tuple[float, int]:
         value, end = ev.unary(i)
         if value == 0:
-            ev._fail(slash, "division by zero in a constant expression")
+            ev.fail(slash, "division by zero in a constant expression")
         return value, end
 
     return parse
@@ -191,10 +191,10 @@ def _checked_divisor(ev: _Evaluator, slash: _Token):
 def _check_interval(ev: _Evaluator, i: int) -> None:
     """An interval update ``[l, u] : ...`` at token ``i``: constant bounds must be finite numbers in [0, 1]."""
     lo, j = ev.value_at(i + 1, ev.expr)
-    if lo is None or ev._peek(j) != ",":
+    if lo is None or ev.peek(j) != ",":
         return
     hi, k = ev.value_at(j + 1, ev.expr)
-    if hi is None or ev._peek(k) != "]" or ev._peek(k + 1) != ":":
+    if hi is None or ev.peek(k) != "]" or ev.peek(k + 1) != ":":
         return
     tok = ev.tokens[i]
     for value in (lo, hi):
