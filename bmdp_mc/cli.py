@@ -43,6 +43,9 @@ COMMANDS: tuple[str, ...] = (
     "run",
 )
 
+#: Longest error line printed (longer ones are cut, ending in " ...").
+MAX_LINE = 1000
+
 _DEBUG_HELP = "on an error, show the full traceback instead of one line"
 
 
@@ -73,8 +76,10 @@ def _message(exc: BaseException) -> str:
         text = "out of memory" + (f" ({exc})" if str(exc) else "")
     else:
         text = str(exc) or type(exc).__name__
-    # one line per problem (a workspace lists each of its problems on a line of its own)
-    return "\n".join(" ".join(line.split()) for line in text.splitlines() if line.strip())
+    # one line per problem (a workspace lists each of its problems on a line of its own), each at most
+    # MAX_LINE characters (Storm quotes whole expressions)
+    lines = (" ".join(line.split()) for line in text.splitlines() if line.strip())
+    return "\n".join(line if len(line) <= MAX_LINE else line[:MAX_LINE - 5] + " ..." for line in lines)
 
 
 def _stdout_closed() -> int:

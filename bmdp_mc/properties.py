@@ -117,6 +117,13 @@ def parse_property(text: str, constants: Mapping[str, object] | None = None, *, 
 
     ``constants`` give the values of the constants in step bounds (``F<=k``); ``name`` is kept on the result.
     """
+    try:
+        return _parse_property(text, constants, name)
+    except RecursionError:
+        raise PropertyError(f"cannot parse property {text.strip()[:60]!r}...: expressions nested too deeply") from None
+
+
+def _parse_property(text: str, constants: Mapping[str, object] | None, name: str | None) -> Property:
     constants = constants or {}
     source = text.strip()
     tokens = tokenize(source)

@@ -51,7 +51,10 @@ def read_props_file(path: str | os.PathLike, constants: Mapping[str, object] | N
     """Read and parse a properties file; ``constants`` give values to undefined ones (and the model's)."""
     path = Path(path)
     text = read_text(path, error=PropertyError, kind="a properties text file")
-    return parse_props(text, constants, source=str(path))
+    try:
+        return parse_props(text, constants, source=str(path))
+    except RecursionError:
+        raise PropertyError(f"{path}: expressions nested too deeply") from None
 
 
 def parse_props(text: str, constants: Mapping[str, object] | None = None, *, source: str = "properties") -> PropsFile:

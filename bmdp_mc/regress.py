@@ -155,6 +155,8 @@ def parse_manifest(text: str, path: str | Path) -> Manifest:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ManifestError(f"{path}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ManifestError(f"{path}: invalid TOML: nested too deeply") from None
     where = str(path)
     _no_unknown(raw, _TOP_KEYS, where, "top-level key")
     defaults = raw.get("defaults", {})

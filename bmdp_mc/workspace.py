@@ -174,6 +174,8 @@ def load_workspace(path: str | Path) -> Workspace:
         data = json.loads(text, object_pairs_hook=_JSONObject)
     except json.JSONDecodeError as exc:
         raise WorkspaceError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise WorkspaceError(f"{path}: not a workspace: JSON nested too deeply") from None
     return parse_workspace(data, source=str(path), default_name=path.stem)
 
 

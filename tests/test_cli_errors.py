@@ -66,6 +66,10 @@ def folder(tmp_path_factory) -> Path:
     noise = np.random.default_rng(21).integers(0, 256, 400, dtype=np.uint8).tobytes()
     for ext in ("prism", "drn", "tra", "bmdp", "json", "props", "umb", "toml"):
         (d / f"bin.{ext}").write_bytes(noise)
+    (d / "toodeep.prism").write_text(_chain_with("(" * 100_001 + "1" + ")" * 100_001))
+    (d / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (d / "deep.toml").write_text("a = " + "[" * 100_000 + "]" * 100_000)
+    (d / "deep.props").write_text('P=? [ F ' + "(" * 5000 + '"done"' + ")" * 5000 + " ]")
     (d / "m.toml").write_text('[[case]]\nname = "x"\nmodel = "zero.prism"\nproperty = \'Pmax=? [F "done"]\'\n')
     _huge_member(d / "A.npz", d / "huge.npz")
     return d
@@ -97,6 +101,12 @@ CASES = [
     ("prism-const0", ["check", "given.prism", CHECK, "--const", "z=0.0"], "division by zero", True),
     ("export-prism-0/0", ["export", "zero.prism", "--format", "drn", "-o", "out.drn"], "division by zero", True),
     ("prism-above-1", ["check", "above.prism", CHECK], "interval bound 1.5 is not a probability", True),
+    ("prism-nested-too-deep", ["check", "toodeep.prism", CHECK], "nested more than 100,000 deep", True),
+    ("props-nested-too-deep", ["check", "chain.prism", "deep.props"], "deep.props:1: cannot parse property", True),
+    ("query-nested-too-deep", ["check", "chain.prism", "Pmax=? [F " + "(" * 5000 + '"done"' + ")" * 5000 + "]"],
+     "expressions nested too deeply", True),
+    ("workspace-nested-too-deep", ["show", "deep.json"], "deep.json: not a workspace: JSON nested too deeply", False),
+    ("manifest-nested-too-deep", ["regress", "deep.toml"], "deep.toml: invalid TOML: nested too deeply", False),
     # non-text files
     ("binary-prism", ["check", "bin.prism", GOAL], "bin.prism: not a PRISM-language text file", False),
     ("binary-drn", ["check", "bin.drn", GOAL], "bin.drn: not a DRN text file", False),
@@ -303,3 +313,15 @@ def test_run_folder_complete_marker_and_corrupt_cache(tmp_path, monkeypatch):
     log.clear()
     run_main_job(tmp_path / "W.json", log=log.append, **options)
     assert (out / COMPLETE).exists() and any(line.startswith("abstraction: cached") for line in log)
+
+
+def test_deeply_nested_prism_expressions_parse(tmp_path):
+    """Storm's parser used to overflow the 8 MiB stack (SIGSEGV) at about 1,500 nested parentheses; it
+    now runs on a bigger one: 20,000 levels read as the plain model."""
+    (tmp_path / "deep.prism").write_text(_chain_with("[0.3, " + "(" * 20_000 + "0.5+w" + ")" * 20_000 + "]"))
+    (tmp_path / "flat.prism").write_text(_chain_with("[0.3, 0.5+w]"))
+    status, err = _run_forked(["check", "deep.prism", CHECK], tmp_path)
+    assert (status, err) == (0, "")
+    from bmdp_mc.checking import check
+
+    assert check(tmp_path / "deep.prism", CHECK).upper == check(tmp_path / "flat.prism", CHECK).upper

@@ -63,10 +63,18 @@ def parse_constants(text: str) -> dict[str, object]:
     return out
 
 
+def _is_file(text: str) -> bool:
+    """Whether ``text`` names an existing file (False for a query too long to be a file name)."""
+    try:
+        return Path(text).is_file()
+    except (OSError, ValueError):
+        return False
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``check``; 1 when a Storm cross-check disagrees, else 0."""
     constants = parse_constants(args.const)
-    if Path(args.prop).is_file():
+    if _is_file(args.prop):
         results = check_file(args.model, args.prop, engine=args.engine, constants=constants)
         if args.json:
             print(json.dumps([{"model": str(args.model), **_json(r)} for r in results]))

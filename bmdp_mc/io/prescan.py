@@ -148,7 +148,7 @@ class _Evaluator:
         """``parse(i)`` -> (value, next index), or (None, i + 1) when the expression is not constant."""
         try:
             return parse(i)
-        except (_Unknown, ArithmeticError, ValueError):
+        except (_Unknown, ArithmeticError, ValueError, RecursionError):
             return None, i + 1
 
 
@@ -157,6 +157,7 @@ def check_prism_text(text: str, source: str, constants: Mapping[str, object] | N
     division (or ``mod``) by a constant zero anywhere, or a constant interval bound ``[l, u]`` that is
     not a finite number in [0, 1]. ``constants`` are the values given for undefined constants."""
     tokens = _tokens(text)
+    _check_depth(tokens, source)
     values = {k: float(v) for k, v in (constants or {}).items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     ev = _Evaluator(tokens, values, source)
     # constants and formulas defined in the file, in order (later ones may use earlier ones)
@@ -176,6 +177,23 @@ def check_prism_text(text: str, source: str, constants: Mapping[str, object] | N
             ev.value_at(i, ev.primary)
         elif tok.text == "[" and i > 0 and tokens[i - 1].text in ("->", "+"):
             _check_interval(ev, i)
+
+
+#: Deepest nesting of parentheses and brackets accepted (Storm's parser runs on a 1 GiB stack, enough
+#: for about twice as many).
+MAX_DEPTH = 100_000
+
+
+def _check_depth(tokens: list[_Token], source: str) -> None:
+    depth = 0
+    for tok in tokens:
+        if tok.text in ("(", "["):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ModelLoadError(f"{source}: line {tok.line}, column {tok.column}: expressions nested more "
+                                     f"than {MAX_DEPTH:,} deep (Storm's parser would overflow its stack)")
+        elif tok.text in (")", "]"):
+            depth -= 1
 
 
 def _checked_divisor(ev: _Evaluator, slash: _Token):

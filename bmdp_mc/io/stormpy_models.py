@@ -22,6 +22,7 @@ import os
 import re
 import tarfile
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator, Mapping
@@ -33,7 +34,7 @@ from ..imdp import IMDP, Rewards
 from ..textfile import read_text
 from .prescan import check_drn_text, check_prism_text
 
-__all__ = ["import_stormpy", "condense", "read_prism", "read_prism_with_constants", "read_drn", "read_umb", "from_storm"]
+__all__ = ["import_stormpy", "on_big_stack", "condense", "read_prism", "read_prism_with_constants", "read_drn", "read_umb", "from_storm"]
 
 
 def import_stormpy():
@@ -42,6 +43,37 @@ def import_stormpy():
 
     sp.developer.set_log_level(sp.developer.LogLevel.OFF)
     return sp
+
+
+#: Stack of the thread that runs Storm's parsers and builders. Storm's expression parser recurses once
+#: per nesting level and operator and overflows the default 8 MiB stack (killing the process with
+#: SIGSEGV) at about 1,500 nested parentheses or 30,000 chained sums; with this stack (address space,
+#: not memory, until used) 100,000 nested parentheses parse.
+STORM_STACK = 1 << 30
+
+
+def on_big_stack(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` in a thread with a :data:`STORM_STACK`-byte stack; returns its result or
+    raises its exception."""
+    outcome: list = []
+
+    def target() -> None:
+        try:
+            outcome.append((True, fn(*args, **kwargs)))
+        except BaseException as exc:  # handed to the calling thread
+            outcome.append((False, exc))
+
+    previous = threading.stack_size(STORM_STACK)
+    try:
+        thread = threading.Thread(target=target, name="storm", daemon=True)
+        thread.start()
+    finally:
+        threading.stack_size(previous)
+    thread.join()
+    ok, value = outcome[0]
+    if not ok:
+        raise value
+    return value
 
 
 def read_prism(path: str | os.PathLike, constants: Mapping[str, object] | None = None) -> IMDP:
@@ -60,7 +92,7 @@ def read_prism_with_constants(
     sp = import_stormpy()
     with _storm_errors(path):
         check_prism_text(read_text(path, error=ModelLoadError, kind="a PRISM-language text file"), str(path), constants)
-        program = sp.parse_prism_program(str(path))
+        program = on_big_stack(sp.parse_prism_program, str(path))
         undefined = [c.name for c in program.constants if not c.defined]
         given = {name: value for name, value in (constants or {}).items() if name in undefined}
         missing = [name for name in undefined if name not in given]
@@ -70,14 +102,14 @@ def read_prism_with_constants(
                 f"give {'them' if len(missing) > 1 else 'it'} with --const {missing[0]}=... (constants={{{missing[0]!r}: ...}})"
             )
         if given:
-            program, _ = sp.instantiate_constants(program, given)
+            program, _ = on_big_stack(sp.instantiate_constants, program, given)
         values = {**{c.name: _constant(c) for c in program.constants}, **given}
         options = sp.BuilderOptions()
         options.set_build_all_labels()
         options.set_build_choice_labels()
         options.set_build_state_valuations()
         options.set_build_all_reward_models()
-        model = sp.build_model[sp.Interval](program, options=options)
+        model = on_big_stack(sp.build_model[sp.Interval], program, options=options)
     return from_storm(model, source=path), values
 
 
@@ -97,7 +129,7 @@ def read_drn(path: str | os.PathLike) -> IMDP:
     options.build_choice_labeling = True
     with _storm_errors(path):
         check_drn_text(read_text(path, error=ModelLoadError, kind="a DRN text file"), str(path))
-        model = sp.build_model_from_drn[sp.Interval](str(path), options=options)
+        model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(path), options=options)
     return from_storm(model, source=path)
 
 
@@ -108,7 +140,7 @@ def read_umb(path: str | os.PathLike) -> IMDP:
     options.build_choice_labeling = True
     options.build_state_valuations = True
     with _storm_errors(path):
-        model = sp.build_model_from_umb(str(path), options=options)
+        model = on_big_stack(sp.build_model_from_umb, str(path), options=options)
     return from_storm(model, source=path)
 
 
