@@ -20,18 +20,21 @@ from typing import Any, TypeVar
 
 from .errors import ResourceError
 
-__all__ = ["parallel_map"]
+__all__ = ["parallel_map", "ignore_sigint", "sigint_blocked", "stop_pool"]
 
 T = TypeVar("T")
 
 
-def _ignore_sigint() -> None:
+def ignore_sigint() -> None:
+    """Worker initializer: ignore SIGINT, then unblock it (see :func:`sigint_blocked`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 @contextlib.contextmanager
-def _sigint_blocked() -> Iterator[None]:
+def sigint_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread while workers start (they inherit the mask, even through exec); a
+    Ctrl-C meanwhile is delivered when the block ends."""
     main = threading.current_thread() is threading.main_thread()
     if main:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
@@ -66,9 +69,9 @@ def parallel_map(fn: Callable[[Any], T], tasks: Sequence[Any], *, jobs: int,
             if report:
                 report(len(out), total)
         return out
-    pool = ProcessPoolExecutor(max_workers=min(jobs, total), initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, total), initializer=ignore_sigint)
     try:
-        with _sigint_blocked():
+        with sigint_blocked():
             futures = [pool.submit(fn, task) for task in tasks]
         out = []
         for future in futures:
@@ -76,20 +79,20 @@ def parallel_map(fn: Callable[[Any], T], tasks: Sequence[Any], *, jobs: int,
             if report:
                 report(len(out), total)
     except BrokenProcessPool:
-        _cleanup(pool)
+        stop_pool(pool)
         raise ResourceError(
             "a worker process died (killed by the system, most often for lack of memory); "
             "use fewer processes (--jobs) or a smaller problem"
         ) from None
     except BaseException:
-        _cleanup(pool)
+        stop_pool(pool)
         raise
     pool.shutdown(wait=True)
     return out
 
 
-def _cleanup(pool: ProcessPoolExecutor) -> None:
-    """:func:`_stop`, shielded from a second Ctrl-C in the main thread."""
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel the pool's pending work and terminate its workers now, shielded from a second Ctrl-C."""
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from .errors import BmdpError
+from .parallel import ignore_sigint, sigint_blocked, stop_pool
 from .textfile import read_text
 
 __all__ = [
@@ -487,29 +488,39 @@ def _run_serial(manifest: Manifest, built: dict[tuple, Any]) -> list[CaseResult]
 
 def _run_parallel(manifest: Manifest, built: dict[tuple, Any], jobs: int) -> list[CaseResult]:
     with tempfile.TemporaryDirectory(prefix="bmdp-regress-") as tmp, ProcessPoolExecutor(
-        max_workers=jobs, mp_context=get_context("spawn")
+        max_workers=jobs, mp_context=get_context("spawn"), initializer=ignore_sigint
     ) as pool:
-        files: dict[tuple, Any] = {}
-        for i, (key, value) in enumerate(built.items()):
-            if isinstance(value, Exception):
-                files[key] = value
-            else:
-                files[key] = os.path.join(tmp, f"abstraction{i}.npz")
-                value.save(files[key])
-        pending = []
+        try:
+            return _collect(manifest, built, pool, tmp)
+        except BaseException:  # Ctrl-C: end the workers now instead of waiting for their cases
+            stop_pool(pool)
+            raise
+
+
+def _collect(manifest: Manifest, built: dict[tuple, Any], pool: ProcessPoolExecutor, tmp: str) -> list[CaseResult]:
+    """Submit every case to ``pool`` (SIGINT blocked while workers start) and gather the results in order."""
+    files: dict[tuple, Any] = {}
+    for i, (key, value) in enumerate(built.items()):
+        if isinstance(value, Exception):
+            files[key] = value
+        else:
+            files[key] = os.path.join(tmp, f"abstraction{i}.npz")
+            value.save(files[key])
+    pending = []
+    with sigint_blocked():
         for case in manifest.cases:
             key = _build_key(case)
             target = files[key] if key else (str(case.abstraction) if case.abstraction else None)
             pending.append(target if isinstance(target, Exception) else pool.submit(_run_in_worker, case, target))
-        results = []
-        for case, item in zip(manifest.cases, pending):
-            if isinstance(item, Exception):
-                results.append(_error(case, item))
-                continue
-            try:
-                results.append(item.result())
-            except Exception as exc:  # a crashed worker
-                results.append(_error(case, exc))
+    results = []
+    for case, item in zip(manifest.cases, pending):
+        if isinstance(item, Exception):
+            results.append(_error(case, item))
+            continue
+        try:
+            results.append(item.result())
+        except Exception as exc:  # a crashed worker
+            results.append(_error(case, exc))
     return results
 
 
