@@ -9,11 +9,13 @@ error (one line; ``--debug`` shows the traceback), 130 interrupted (Ctrl-C: one 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import signal
 import sys
 import traceback
+from collections.abc import Iterator
 
 from .errors import BmdpError
 
@@ -82,6 +84,19 @@ def _message(exc: BaseException) -> str:
     return "\n".join(line if len(line) <= MAX_LINE else line[:MAX_LINE - 5] + " ..." for line in lines)
 
 
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: nothing to shield
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _stdout_closed() -> int:
     """Standard output's reader went away: silence the final flush and exit quietly."""
     try:
@@ -104,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
         return status
     except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not interrupt the clean-up
-        if debug:
-            traceback.print_exc()
-        print("interrupted", file=sys.stderr)
+        with _sigint_ignored():  # a second Ctrl-C must not interrupt the message
+            if debug:
+                traceback.print_exc()
+            print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError as exc:
         if exc.filename is None:  # our stdout, not a file we write

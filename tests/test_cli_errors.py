@@ -271,8 +271,8 @@ def test_interrupt_prints_one_line_and_exits_130(folder, capsys, monkeypatch):
 
     monkeypatch.setattr(dfa, "run", interrupted)
     status, err = _run(["dfa", "F a"], folder, False, capsys)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
     assert (status, err) == (130, "interrupted\n")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored for the caller
 
 
 @pytest.mark.slow
