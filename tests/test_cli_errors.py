@@ -325,3 +325,11 @@ def test_deeply_nested_prism_expressions_parse(tmp_path):
     from bmdp_mc.checking import check
 
     assert check(tmp_path / "deep.prism", CHECK).upper == check(tmp_path / "flat.prism", CHECK).upper
+
+
+@pytest.mark.parametrize("command", ["show", "check", "regress", "export", "dfa", "abstract", "validate", "plan",
+                                     "simulate", "run"])
+def test_help_of_every_command(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0 and "--debug" in capsys.readouterr().out

@@ -46,7 +46,7 @@ def add_max_memory(p: argparse.ArgumentParser) -> None:
     """The ``--max-memory`` option of the commands that build an abstraction."""
     p.add_argument("--max-memory", type=byte_size, default=None, metavar="SIZE",
                    help="refuse a build whose estimated memory exceeds SIZE, e.g. 8G (default: "
-                   f"{MEMORY_SHARE:.0%} of this machine's memory, {format_bytes(default_max_memory())})")
+                   f"{MEMORY_SHARE * 100:.0f}%% of this machine's memory, {format_bytes(default_max_memory())})")
 
 
 def run(args: argparse.Namespace) -> int:
