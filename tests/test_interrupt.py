@@ -64,3 +64,22 @@ def test_sigint_at_random_moments_exits_130_cleanly(tmp_path):
         assert (status, err) == (130, "interrupted\n")
         assert (tmp_path / "out.npz").read_bytes() == good
     assert finished < 5, "no run was interrupted: the moments are too late for this machine"
+
+
+def _square_or_die(x: int) -> int:
+    if x < 0:
+        os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's out-of-memory killer would
+    return x * x
+
+
+def test_parallel_map_is_ordered_and_a_killed_worker_is_one_error():
+    from bmdp_mc.errors import ResourceError
+    from bmdp_mc.parallel import parallel_map
+
+    done = []
+    assert parallel_map(_square_or_die, list(range(7)), jobs=2, report=lambda d, t: done.append((d, t))) == [
+        x * x for x in range(7)]
+    assert done == [(d, 7) for d in range(1, 8)]
+    assert parallel_map(_square_or_die, [3], jobs=2) == [9]
+    with pytest.raises(ResourceError, match="worker process died"):
+        parallel_map(_square_or_die, [1, -1, 2, 3], jobs=2)
