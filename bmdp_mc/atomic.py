@@ -1,22 +1,107 @@
-"""Atomic file output: every file is written to a temporary file in its own folder, then renamed into place.
+"""Atomic output files: write to a temporary file in the target's folder, then rename it into place.
 
-A reader never sees a half-written file, and a failed write (full disk, interrupted run) leaves the old
-file, if any, untouched. :func:`write_files` writes all the temporary files of a multi-file output
-(PRISM's ``.tra``/``.lab``/``.sta``) before renaming the first, so a failure while writing changes none
-of them. :func:`refuse_overwrite` refuses an output path that is one of the inputs.
+An interrupted or failed write leaves the previous file at the target path intact and no partial file
+behind; a reader never sees a half-written output. Every command that writes a file goes through
+:func:`atomic_path` (or the ``write_*`` shortcuts; :func:`write_files` writes all the temporary files
+of a multi-file output, such as PRISM's ``.tra``/``.lab``/``.sta``, before renaming the first;
+:func:`atomic_output` streams into an open file), and refuses an output path that names one of its
+inputs (:func:`refuse_same_path`, :func:`refuse_overwrite`) before doing any work.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
-from contextlib import contextmanager
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import BinaryIO, Iterable, Iterator, Mapping
+from typing import BinaryIO
 
-from .errors import BmdpError
+from .errors import BmdpError, UsageError
 
-__all__ = ["write_file", "write_files", "atomic_output", "same_file", "refuse_overwrite", "OutputError"]
+__all__ = [
+    "atomic_path", "write_bytes_atomic", "write_text_atomic", "refuse_same_path", "same_file", "check_output",
+    "write_file", "write_files", "atomic_output", "refuse_overwrite", "OutputError",
+]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path in ``path``'s folder; on success it is renamed to ``path``, on failure removed.
+
+    The temporary name keeps ``path``'s suffix (so writers that pick a format from it still work) and
+    starts with a dot. The renamed file gets the usual permissions (0666 minus the umask), not the
+    0600 of a fresh temporary file. A missing target folder raises :class:`FileNotFoundError`.
+    """
+    target = Path(path)
+    folder = target.parent
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=folder)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
+    """Write ``text`` to ``path`` atomically (UTF-8 unless told otherwise)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding=encoding)
+
+
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether ``a`` and ``b`` name the same file (following symbolic links; hard links count)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(a).resolve(strict=False) == Path(b).resolve(strict=False)
+
+
+def refuse_same_path(output: str | os.PathLike[str] | None, *inputs: str | os.PathLike[str] | None) -> None:
+    """Raise :class:`~bmdp_mc.errors.UsageError` if ``output`` names the same file as any of ``inputs``.
+
+    ``None`` entries (an option not given) are skipped, so callers can pass optional paths directly.
+    """
+    if output is None:
+        return
+    for inp in inputs:
+        if inp is not None and same_file(output, inp):
+            raise UsageError(f"output {output} is the input file {inp}; choose another output path")
+
+
+def check_output(output: str | os.PathLike[str] | None, *inputs: str | os.PathLike[str] | None) -> None:
+    """Before any work: refuse an ``output`` that is one of ``inputs`` (:func:`refuse_same_path`), a
+    folder, or inside a folder that does not exist or cannot be written (:class:`UsageError`)."""
+    if output is None:
+        return
+    refuse_same_path(output, *inputs)
+    target = Path(output)
+    if target.is_dir():
+        raise UsageError(f"output {output} is a folder; give a file path")
+    folder = target.parent
+    if not folder.is_dir():
+        raise UsageError(f"output {output}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"output {output}: folder {folder} is not writable")
 
 
 class OutputError(BmdpError, ValueError):
@@ -51,7 +136,7 @@ def write_files(contents: Mapping[Path, str | bytes]) -> list[Path]:
     return [Path(p) for p in contents]
 
 
-@contextmanager
+@contextlib.contextmanager
 def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
     """A binary file to write ``path``'s contents to; renamed into place when the block ends without error,
     removed otherwise (for writers that stream, such as :mod:`tarfile`)."""
@@ -74,14 +159,6 @@ def _mode_for(path: Path) -> int:
         umask = os.umask(0)
         os.umask(umask)
         return 0o666 & ~umask
-
-
-def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
-    """True when ``a`` and ``b`` name the same file (through links too), existing or not."""
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return Path(a).resolve() == Path(b).resolve()
 
 
 def refuse_overwrite(outputs: Iterable[str | os.PathLike], inputs: Iterable[str | os.PathLike]) -> None:

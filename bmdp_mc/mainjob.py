@@ -8,7 +8,7 @@ by defining ``main_job_rows(context: Context, specs: dict[str, str]) -> list[Row
 The abstraction is cached as ``DIR/cache/abstraction-<key>.npz``, ``key`` hashing the workspace digest,
 the build options, the abstraction file format and the version of the construction
 (:data:`~bmdp_mc.abstraction.build.CONSTRUCTION` and its parameters); it is rebuilt only when one
-of them changes. The
+of them changes; an unreadable entry (e.g. truncated by a full disk) is rebuilt with a one-line notice. The
 abstraction time in the table is the build's wall time, stored in the file (so a cached run reports
 the time of the build that made it). Before the first plan a one-line formula is translated and a
 two-state model solved once, so that loading the LTL parser and the solver's compiled kernels (one-time
@@ -34,8 +34,9 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from .atomic import atomic_path, write_text_atomic
 from .bundled import bundled_path
-from .errors import BmdpError
+from .errors import AbstractionFileError, BmdpError
 from .plotting import FIGURE_FORMATS, image_path
 from .progress import activity
 from .workspace import Workspace, load_workspace
@@ -43,8 +44,9 @@ from .workspace import Workspace, load_workspace
 if TYPE_CHECKING:
     from .abstraction import Abstraction
 
-__all__ = ["SPECS", "DEFAULT_WORKSPACE", "Row", "Stage", "Context", "cached_abstraction", "bmdp_rows", "run_main_job",
-           "format_table", "format_summary", "format_range", "format_probability", "versions", "FIGURES"]
+__all__ = ["SPECS", "DEFAULT_WORKSPACE", "COMPLETE", "Row", "Stage", "Context", "cached_abstraction", "cache_path",
+           "bmdp_rows", "run_main_job", "format_table", "format_summary", "format_range", "format_probability",
+           "versions", "FIGURES"]
 
 #: The paper's tasks.
 SPECS: dict[str, str] = {
@@ -53,6 +55,8 @@ SPECS: dict[str, str] = {
 }
 #: The bundled warehouse (``models/warehouse.json`` in the repository, package data when installed).
 DEFAULT_WORKSPACE: Path = bundled_path("warehouse.json")
+#: Written last into the output folder, after every other file is complete (removed when a run starts).
+COMPLETE = "complete"
 #: Simulated paths drawn per spec.
 PLOTTED_PATHS = 20
 #: The figures of each spec: key in a row's ``figures`` -> file name stem after ``<spec>_``.
@@ -141,18 +145,26 @@ def cached_abstraction(ws: Workspace, cache: Path, *, density: float, triangles:
     (built and stored there when missing); returns (abstraction, True when it came from the cache)."""
     from .abstraction import build, load
 
-    key = _cache_key(ws, {"density": float(density), "triangles": triangles})
-    path = cache / f"abstraction-{key}.npz"
+    path = cache_path(ws, cache, density=density, triangles=triangles)
     if path.exists():
-        log(f"abstraction: cached {path}")
-        return load(path), True
+        try:
+            abstraction = load(path)
+        except AbstractionFileError as exc:  # e.g. truncated by a full disk: rebuild it
+            log(f"abstraction: rebuilding the unreadable cache entry ({exc})")
+        else:
+            log(f"abstraction: cached {path}")
+            return abstraction, True
     log(f"abstraction: building {ws.name} at density {density:g} (cache {path})")
     abstraction = build(ws, density=density, triangles=triangles, jobs=jobs, progress=sys.stderr.isatty())
     cache.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    abstraction.save(tmp)
-    tmp.replace(path)
+    abstraction.save(path)  # atomic: an interrupted save leaves no entry
     return abstraction, False
+
+
+def cache_path(ws: Workspace, cache: Path, *, density: float, triangles: int | None = None) -> Path:
+    """The cache entry of the abstraction of ``ws`` at ``density`` and ``triangles`` under ``cache``."""
+    key = _cache_key(ws, {"density": float(density), "triangles": triangles})
+    return cache / f"abstraction-{key}.npz"
 
 
 #: Solver kernels of the main job's plans: the compiled ones (when numba is installed), loaded once by
@@ -200,7 +212,8 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
         plans = [plan(abstraction, spec, kernels=PLAN_KERNELS) for _ in range(PLAN_REPEATS)]
         result = plans[-1]
         policy_seconds = float(np.median([p.policy_seconds for p in plans]))
-        result.save(context.out / f"{name}_policy.npz")
+        with atomic_path(context.out / f"{name}_policy.npz") as tmp:
+            result.save(tmp)
         r = result.pessimistic
         context.stage(f"{name} plan", policy_seconds,
                       f"median of {PLAN_REPEATS}; {result.product.num_states} product states; "
@@ -349,8 +362,10 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
                  command: list[str] | None = None,
                  log: Callable[[str], None] = lambda s: None) -> list[Row]:
     """Run the main job; writes ``table.md``, ``results.json``, the figures (``figure_format`` png or
-    svg) and ``report.html`` into ``out``; ``options`` go to the methods (:attr:`Context.options`);
-    ``command`` is recorded as the command line that ran the job (None: called from Python)."""
+    svg) and ``report.html`` into ``out`` (each file atomically), and last the marker file
+    :data:`COMPLETE` (removed first: a folder without it holds an interrupted or failed run); ``options``
+    go to the methods (:attr:`Context.options`); ``command`` is recorded as the command line that ran the
+    job (None: called from Python)."""
     from .report import write_report
 
     started = time.perf_counter()
@@ -359,13 +374,14 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
     image_path(f"figure.{figure_format}")  # matplotlib is there and writes the format, before any work
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    (out / COMPLETE).unlink(missing_ok=True)  # the folder is incomplete until the marker is rewritten
     ws = load_workspace(workspace)
     context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles, figure_format)
     specs = dict(SPECS if specs is None else specs)
     producers = [_method(m) for m in methods]  # fail on an unknown method before any work
     rows = [row for producer in producers for row in producer(context, specs)]
-    (out / "table.md").write_text(format_table(rows) + "\n")
-    (out / "results.json").write_text(json.dumps(
+    write_text_atomic(out / "table.md", format_table(rows) + "\n")
+    write_text_atomic(out / "results.json", json.dumps(
         {"workspace": str(workspace), "workspace_name": ws.name, "runs": runs, "seed": seed, "density": density,
          "triangles": triangles, "seconds": time.perf_counter() - started, "rows": [r.to_json() for r in rows],
          "methods": list(methods), "specs": specs, "figure_format": figure_format,
@@ -373,4 +389,6 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
          "command": None if command is None else list(command), "versions": versions(),
          "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}, indent=1))
     write_report(out)
+    write_text_atomic(out / COMPLETE, json.dumps({"finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                                  "files": sorted(p.name for p in out.iterdir() if p.is_file())}) + "\n")
     return rows

@@ -13,6 +13,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .atomic import atomic_path
 from .errors import BmdpError
 from .triangulation import Triangulation
 from .workspace import Workspace
@@ -171,8 +172,8 @@ def save_figure(fig: Any, path: str | Path, *, dpi: int = 150) -> Path:
     path = image_path(path)
     fmt = path.suffix.lower().lstrip(".")
     metadata = {"Date": None} if fmt == "svg" else None
-    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "bmdp_mc"}):
-        fig.savefig(path, dpi=dpi, format=fmt, metadata=metadata)
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "bmdp_mc"}), atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=fmt, metadata=metadata)
     return path
 
 

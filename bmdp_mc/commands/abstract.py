@@ -1,4 +1,4 @@
-"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--jobs J]``: build and
+"""``bmdp-mc abstract WORKSPACE -o FILE [--density D] [--triangles N] [--jobs J] [--max-memory SIZE]``: build and
 save the BMDP abstraction of a workspace."""
 
 from __future__ import annotations
@@ -9,8 +9,12 @@ import sys
 from ..abstraction import build
 from ..abstraction.build import DEFAULT_DENSITY, DEFAULT_DIRECTIONS
 from ..abstraction.chain import DIRECTION_COUNTS
+from ..atomic import check_output
+from ..workspace import load_workspace
+from .argtypes import byte_size, format_bytes, positive_float, positive_int
+from .budget import MEMORY_SHARE, check_build, default_max_memory, estimate_build
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "add_max_memory"]
 
 
 def register(subparsers) -> None:
@@ -24,20 +28,32 @@ def register(subparsers) -> None:
     )
     p.add_argument("workspace", metavar="WORKSPACE", help="workspace JSON file")
     p.add_argument("-o", "--output", metavar="FILE", required=True, help="abstraction file to write (.npz)")
-    p.add_argument("--density", type=float, default=DEFAULT_DENSITY, metavar="D",
+    p.add_argument("--density", type=positive_float, default=DEFAULT_DENSITY, metavar="D",
                    help=f"chain nodes per unit area (default {DEFAULT_DENSITY:g})")
-    p.add_argument("--triangles", type=int, default=None, metavar="N",
+    p.add_argument("--triangles", type=positive_int, default=None, metavar="N",
                    help="target number of triangles (default: the workspace's, else 826)")
     p.add_argument("--directions", type=int, choices=DIRECTION_COUNTS, default=DEFAULT_DIRECTIONS,
                    help=f"full-speed control directions (default {DEFAULT_DIRECTIONS})")
-    p.add_argument("--jobs", type=int, default=None, metavar="J", help="worker processes (default: all cores)")
+    p.add_argument("--jobs", type=positive_int, default=None, metavar="J", help="worker processes (default: all cores)")
+    add_max_memory(p)
     p.set_defaults(run=run)
+
+
+def add_max_memory(p: argparse.ArgumentParser) -> None:
+    """The ``--max-memory`` option of the commands that build an abstraction."""
+    p.add_argument("--max-memory", type=byte_size, default=None, metavar="SIZE",
+                   help="refuse a build whose estimated memory exceeds SIZE, e.g. 8G (default: "
+                   f"{MEMORY_SHARE * 100:.0f}%% of this machine's memory, {format_bytes(default_max_memory())})")
 
 
 def run(args: argparse.Namespace) -> int:
     """Build, save, print the one-line summary."""
+    check_output(args.output, args.workspace)
+    ws = load_workspace(args.workspace)
+    estimate = estimate_build(ws, args.density, args.triangles, args.jobs)
+    check_build(estimate, args.max_memory or default_max_memory())
     abstraction = build(
-        args.workspace,
+        ws,
         density=args.density,
         triangles=args.triangles,
         directions=args.directions,

@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 from typing import Mapping
 
-from ..atomic import refuse_overwrite
+from ..atomic import check_output, refuse_overwrite
 from ..errors import BmdpError
 from ..imdp import IMDP
 from ..io import FORMATS, ExportError, export, output_files
@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     """Export SOURCE; prints one line per file written."""
     inputs = explicit_paths(args.source) if Path(args.source).suffix == ".tra" else [args.source]
     refuse_overwrite(output_files(args.output, args.format), inputs)
+    check_output(args.output)
     model = load_source(args.source, args.spec, parse_constants(args.const))
     written = export(
         model,

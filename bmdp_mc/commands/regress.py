@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 from .. import regress
-from ..atomic import refuse_overwrite, write_file
+from ..atomic import check_output, refuse_overwrite, write_file
+from .argtypes import positive_int
 
 __all__ = ["register", "run"]
 
@@ -27,23 +28,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--update", action="store_true", help="write the current values into the manifest where expected values are missing or drifted")
     p.add_argument("--junit", metavar="FILE", type=Path, help="also write JUnit XML to FILE")
     p.add_argument("--json", action="store_true", help="print the per-case results as JSON instead of a table")
-    p.add_argument("--jobs", metavar="J", type=_positive, default=1, help="run cases in J processes (default 1)")
+    p.add_argument("--jobs", metavar="J", type=positive_int, default=1, help="run cases in J processes (default 1)")
     p.set_defaults(run=run)
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the manifest; returns 1 if any case failed, else 0. The manifest (``--update``) and the JUnit
     report are written atomically."""
+    check_output(args.junit, args.manifest)
     manifest = regress.load_manifest(args.manifest)
     if args.junit:  # before the run: a report must not overwrite the manifest or a case's file
         refuse_overwrite([args.junit], [args.manifest, *(c.source for c in manifest.cases)])

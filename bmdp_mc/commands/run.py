@@ -13,22 +13,13 @@ import json
 import sys
 from pathlib import Path
 
-from .show import _positive_int
+from .abstract import add_max_memory
+from .argtypes import nonnegative_int, positive_float, positive_int
 
 __all__ = ["register", "run"]
 
 #: Optional baseline methods: flag name -> module under bmdp_mc.baselines.
 BASELINES = ("smr", "imdp")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
-    return value
 
 
 def register(subparsers) -> None:
@@ -42,20 +33,21 @@ def register(subparsers) -> None:
         "the figures, results.json and OUT/report.html.")
     p.add_argument("--workspace", metavar="JSON",
                    help="map (default: the warehouse bundled with the package, models/warehouse.json)")
-    p.add_argument("--runs", type=_positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed of the simulations (default 0)")
+    p.add_argument("--runs", type=positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="random seed of the simulations (default 0)")
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default out/)")
-    p.add_argument("--density", type=_positive_float, default=750.0, metavar="D",
+    p.add_argument("--density", type=positive_float, default=750.0, metavar="D",
                    help="chain nodes per unit area of the abstraction (default 750)")
-    p.add_argument("--triangles", type=_positive_int, metavar="N", help="target triangle count (default: the map's)")
-    p.add_argument("--jobs", type=_positive_int, metavar="J", help="processes for the abstraction (default: all cores)")
+    p.add_argument("--triangles", type=positive_int, metavar="N", help="target triangle count (default: the map's)")
+    p.add_argument("--jobs", type=positive_int, metavar="J", help="processes for the abstraction (default: all cores)")
     for name in BASELINES:
         p.add_argument(f"--with-{name}", action="store_true", help=f"add the {name.upper()} baseline's rows")
-    p.add_argument("--imdp-seconds", type=_positive_float, default=60.0, metavar="T",
+    p.add_argument("--imdp-seconds", type=positive_float, default=60.0, metavar="T",
                    help="wall-clock budget of each iMDP run, per spec (default 60)")
     p.add_argument("--format", dest="figure_format", choices=FIGURE_FORMATS, default="png",
                    help="image format of the figures (default png)")
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object (one line)")
+    add_max_memory(p)
     p.set_defaults(run=run)
 
 
@@ -72,11 +64,32 @@ def _command(args: argparse.Namespace, workspace: str) -> list[str]:
     return cmd + (["--json"] if args.json else [])
 
 
+def _check_before_work(args: argparse.Namespace, workspace: str) -> None:
+    """Refuse, before any work, a map that lacks the specs' regions or a build over the memory budget."""
+    from pathlib import Path
+
+    from ..errors import WorkspaceError
+    from ..ltl import parse
+    from ..mainjob import SPECS, cache_path
+    from ..workspace import load_workspace
+    from .budget import check_build, default_max_memory, estimate_build
+
+    ws = load_workspace(workspace)
+    for name, spec in SPECS.items():
+        missing = sorted(set(parse(spec).propositions) - set(ws.region_names))
+        if missing:
+            raise WorkspaceError(f"{workspace}: {name} needs the regions {', '.join(missing)}, which the map "
+                                 f"does not have (its regions: {', '.join(ws.region_names) or 'none'})")
+    if not cache_path(ws, Path(args.out) / "cache", density=args.density, triangles=args.triangles).exists():
+        check_build(estimate_build(ws, args.density, args.triangles, args.jobs), args.max_memory or default_max_memory())
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the main job and print its table (or JSON) and where it wrote its files."""
     from ..mainjob import DEFAULT_WORKSPACE, format_summary, run_main_job
 
     workspace = args.workspace if args.workspace is not None else str(DEFAULT_WORKSPACE)
+    _check_before_work(args, workspace)
     methods = ("bmdp", *(name for name in BASELINES if getattr(args, f"with_{name}")))
     rows = run_main_job(workspace, out=args.out, runs=args.runs, seed=args.seed, density=args.density,
                         triangles=args.triangles, jobs=args.jobs, methods=methods,

@@ -8,18 +8,10 @@ import numpy as np
 
 from ..triangulation import DEFAULT_MIN_ANGLE, triangulate
 from ..workspace import load_workspace
+from ..atomic import check_output
+from .argtypes import positive_int
 
 __all__ = ["register", "run"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def _angle(text: str) -> float:
@@ -41,7 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", metavar="IMAGE",
                    help="write the map with its triangulation to this image (format from the suffix: png, svg, "
                         "pdf, ...; none: .png is added)")
-    p.add_argument("--triangles", type=_positive_int, metavar="N", help="target triangle count (default: the map's)")
+    p.add_argument("--triangles", type=positive_int, metavar="N", help="target triangle count (default: the map's)")
     p.add_argument("--min-angle", type=_angle, default=DEFAULT_MIN_ANGLE, metavar="DEG",
                    help=f"minimum triangle angle in degrees (default {DEFAULT_MIN_ANGLE:g})")
     p.set_defaults(run=run)
@@ -52,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         from ..plotting import image_path
 
-        image_path(args.output)  # an unwritable format fails before any work
+        check_output(image_path(args.output), args.workspace)  # an unwritable format fails before any work
     ws = load_workspace(args.workspace)
     tri = triangulate(ws, triangles=args.triangles, min_angle=args.min_angle)
     x0, y0, x1, y1 = ws.bounds.bounds
