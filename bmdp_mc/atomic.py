@@ -167,4 +167,4 @@ def refuse_overwrite(outputs: Iterable[str | os.PathLike], inputs: Iterable[str 
     for out in outputs:
         for source in inputs:
             if same_file(out, source):
-                raise OutputError(f"output {out} is the input {source}; choose another output path")
+                raise OutputError(f"output {out} is the input file {source}; choose another output path")

@@ -67,7 +67,8 @@ class PlanView:
 def plan_view(plan: "Plan", name: str) -> PlanView:
     """The :class:`PlanView` of a plan: per triangle the values of being handed to it first (product
     states ``(s, delta(z0, L(q)))`` of its entry states ``s``: the smallest pessimistic lower bound and
-    the largest optimistic upper bound over them), and the route of the pessimistic policy from the
+    the largest optimistic upper bound over them; the start triangle shows the start state's values),
+    and the route of the pessimistic policy from the
     plan's start, following the neighbour each chosen action aims at, into its most likely entry state
     (largest lower bound), and the DFA along the regions entered."""
     A, hybrid, product = plan.abstraction, plan.hybrid, plan.product
@@ -87,6 +88,7 @@ def plan_view(plan: "Plan", name: str) -> PlanView:
         # a triangle whose entry alone decides the task: its value is known without the product
         v[hybrid.accepting[first]] = 1.0
         v[hybrid.rejecting[first]] = 0.0
+        v[plan.start_triangle] = getattr(hybrid.policy(which), bound)[hybrid.initial]  # the start's own value
         values[which] = v
     choice = hybrid.policy("pessimistic").choice
     m = product.imdp

@@ -127,7 +127,7 @@ CASES = [
     ("missing-workspace", ["show", "nope.json"], "nope.json: no such file", False),
     ("missing-abstraction", ["plan", "nope.npz", "--spec", "F goal"], "nope.npz: no such file", False),
     # outputs: bad path, or an input
-    ("show-bad-image-type", ["show", "W.json", "-o", "map.xyz"], "map.xyz: cannot write images of type 'xyz'", False),
+    ("show-bad-image-type", ["show", "W.json", "-o", "map.xyz"], "map.xyz: unsupported image format '.xyz'", False),
     ("show-output-is-input", ["show", "W.json", "-o", "W.json"], "output W.json is the input file", False),
     ("abstract-output-is-input", ["abstract", "W.json", "-o", "W.json"], "output W.json is the input file", False),
     ("abstract-output-folder-missing", ["abstract", "W.json", "-o", "no/x.npz"], "folder no does not exist", False),

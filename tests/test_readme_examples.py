@@ -31,8 +31,10 @@ EXCLUDED: dict[str, str] = {
         "the installation itself: .ci/run performs it from a clean clone",
     "bmdp-mc run [--workspace models/warehouse.json] [--runs 1000] [--out out] [--density 750] [--jobs J] [--json]":
         "the full main job (about a minute); tests/test_run_output.py and test_mainjob.py run `run` on the corridor",
-    "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start uniform|node] [--dt 0.001] [--json]":
-        "200,000 Monte Carlo paths (about 1.5 min); tests/test_abstraction.py runs validate on a small map",
+    "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--json]":
+        "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
+    "bmdp-mc abstract models/warehouse.json -o warehouse.npz [--density 750] [--triangles N] [--directions 8|16] "
+    "[--jobs J]": "a synopsis with placeholders; the warehouse build itself runs in test_warehouse_examples",
     "bmdp-mc export SOURCE --format prism|explicit|drn|umb|bmdp-tool -o PATH [--spec FORMULA] [--epsilon E]":
         "a synopsis with placeholders; tests/test_export_cli.py runs every format",
     "bmdp-mc regress suite.toml --junit report.xml --jobs 2":

@@ -95,8 +95,13 @@ def test_entry_cells_follow_the_switching_rule(corridor):
         for i, p in enumerate(pts):
             if nxt[i] == q or nxt[i] == A.failure:
                 assert after[i] == s
-            else:
-                assert A.state_triangle[after[i]] == nxt[i]
+                continue
+            assert A.state_triangle[after[i]] == nxt[i]
+            crossed = A.triangulation.neighbors[nxt[i], A.states.edge[after[i]]] == q
+            resolved = A.handover(np.array([q]), p[None])[2][0]
+            if resolved:  # the entry state of the edge crossed, at the point's position along it
+                assert crossed and after[i] == A.states_at(nxt[i:i + 1], A.states.edge[after[i:i + 1]], p[None])[0]
+            else:  # a corner zone: the nearest entry state of the triangle holding the point
                 assert after[i] == A.entry_state(int(nxt[i]), p)
 
 

@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         from ..plotting import image_path
 
+        check_output(args.output, args.workspace)
         check_output(image_path(args.output), args.workspace)  # an unwritable format fails before any work
     ws = load_workspace(args.workspace)
     tri = triangulate(ws, triangles=args.triangles, min_angle=args.min_angle)
