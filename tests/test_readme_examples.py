@@ -33,8 +33,6 @@ EXCLUDED: dict[str, str] = {
         "the full main job (about a minute); tests/test_run_output.py and test_mainjob.py run `run` on the corridor",
     "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--json]":
         "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
-    "bmdp-mc abstract models/warehouse.json -o warehouse.npz [--density 750] [--triangles N] [--directions 8|16] "
-    "[--jobs J]": "a synopsis with placeholders; the warehouse build itself runs in test_warehouse_examples",
     "bmdp-mc export SOURCE --format prism|explicit|drn|umb|bmdp-tool -o PATH [--spec FORMULA] [--epsilon E]":
         "a synopsis with placeholders; tests/test_export_cli.py runs every format",
     "bmdp-mc regress suite.toml --junit report.xml --jobs 2":
@@ -70,7 +68,7 @@ AMBIGUOUS = ("bmdp-mc check models/examples/robot_grid.prism "
 #: The examples on the warehouse abstraction, run in order by one slow test.
 WAREHOUSE: list[tuple[str, int, str | None]] = [
     ("bmdp-mc abstract models/warehouse.json -o warehouse.npz [--density 750] [--triangles N] [--directions 8|16] "
-     "[--margin 0.0625] [--jobs J]", 0, None),
+     "[--jobs J]", 0, None),
     (f"bmdp-mc plan warehouse.npz --spec '{PHI_S}' -o phiS.npz", 0, None),
     ("bmdp-mc plan warehouse.npz --spec 'F p9' --start 2,18 --json", 0, '"spec": "F p9"'),
     ("bmdp-mc simulate warehouse.npz phiS.npz --runs 1000 --seed 0 [--policy optimistic] [--max-time 1000] [--json]",
