@@ -75,8 +75,7 @@ def plan_view(plan: "Plan", name: str) -> PlanView:
     tri = A.triangulation
     n = A.num_triangles
     letter = tri.region + 1
-    owner = A.state_triangle.copy()
-    owner[A.start_state] = plan.start_triangle
+    owner = A.owners(plan.start_triangle)
     state_tri = owner[np.minimum(hybrid.model_state, len(owner) - 1)]
     first = hybrid.dfa_table[hybrid.dfa_initial, letter]  # (n,) DFA state after entering each triangle first
     values = {}

@@ -365,8 +365,7 @@ class EntryCells:
     start_triangle: int
 
     def __post_init__(self) -> None:
-        self.owner = self.abstraction.state_triangle.copy()
-        self.owner[self.abstraction.start_state] = self.start_triangle
+        self.owner = self.abstraction.owners(self.start_triangle)
 
     def cells(self, points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
         """The start state (only asked at the start)."""
@@ -402,8 +401,7 @@ class HybridController:
         A = abstraction
         local = policy.policy(which).choice
         self.start_triangle = int(A.locate(np.asarray(policy.start, dtype=float)[None])[0])
-        owner = A.state_triangle.copy()
-        owner[A.start_state] = self.start_triangle
+        owner = A.owners(self.start_triangle)
         tri = owner[np.minimum(policy.model_state, len(owner) - 1)]
         glob = np.where((local >= 0) & (tri >= 0), A.triangle_choice_offsets[np.maximum(tri, 0)] + local, -1)
         self.owner = owner

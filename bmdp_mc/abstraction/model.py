@@ -97,6 +97,14 @@ class Abstraction:
         """(num states,) triangle in charge of each IMDP state (-1 for failure and unresolved)."""
         return np.concatenate([self.states.triangle, [self.start_triangle, -1, -1]]).astype(np.int64)
 
+    def owners(self, start_triangle: int | None = None) -> np.ndarray:
+        """:attr:`state_triangle` with the start state in ``start_triangle`` (a plan's own start
+        point, :func:`~.start.start_model`; default: the workspace's)."""
+        out = self.state_triangle.copy()
+        if start_triangle is not None:
+            out[self.start_state] = start_triangle
+        return out
+
     @property
     def delta(self) -> float:
         """The switching depth (world units): how far into a neighbour a robot goes before it takes over."""
