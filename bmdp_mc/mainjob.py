@@ -128,10 +128,10 @@ class Context:
 def _cache_key(ws: Workspace, options: dict[str, Any]) -> str:
     from .abstraction import FORMAT
     from .abstraction.build import CONSTRUCTION
-    from .abstraction.entry import DELTA, FACTOR, FIRST, PRUNE, RATIO
+    from .abstraction.entry import DELTA, FACTOR, FIRST, PRUNE, RATIO, WINDOW
 
     construction = {"version": CONSTRUCTION, "delta": DELTA, "factor": FACTOR, "first": FIRST, "ratio": RATIO,
-                    "prune": PRUNE}
+                    "prune": PRUNE, "window": WINDOW}
     text = json.dumps(
         {"workspace": ws.digest(), "options": options, "format": FORMAT, "construction": construction},
         sort_keys=True,

@@ -12,13 +12,16 @@ from scipy.sparse import csc_matrix, identity
 from scipy.sparse.linalg import splu
 
 from bmdp_mc.abstraction import build, load
-from bmdp_mc.abstraction.build import ORIGIN, landing_chain, triangle_geometry
+from bmdp_mc.abstraction.build import ORIGIN, landing_chain
 
 from bmdp_mc.abstraction.chain import (
     LATTICE_VECTORS, direction_table, fitted_rates, nearest_in_table, node_table, triangle_chain,
 )
 from bmdp_mc.abstraction.controllers import TIME_WEIGHT, solve_batch
-from bmdp_mc.abstraction.entry import entry_samples, fine_lattice, landing_columns, state_intervals
+from bmdp_mc.abstraction.entry import (
+    FACTOR, entry_limits, entry_samples, fine_lattice, interval_samples, landing_columns, landing_keys, point_limits,
+    state_intervals,
+)
 from bmdp_mc.abstraction.validate import entry_point, validate
 from bmdp_mc.errors import AbstractionFileError
 from bmdp_mc.imdp import IMDP
@@ -105,13 +108,50 @@ def test_entry_intervals_contain_the_chain_values_of_their_entry_points(small):
         lo_t, hi_t = a.states.span[s]
         for action in a.actions(q):
             landing = a.landing(q, action)
-            rows = entry_samples(landing, a.triangles[q], e, lo_t, hi_t, delta, h / 3)
+            rows = entry_samples(landing, a.triangles[q], e, lo_t, hi_t, delta, h / FACTOR)
             if not len(rows):
                 continue
             iv, values = _merged(a, s, action, landing, rows)
             for succ, (lo, hi) in iv.items():
                 assert np.all(values[succ] >= lo - 1e-12) and np.all(values[succ] <= hi + 1e-12)
             assert set(values) <= set(iv) | {succ for succ, v in values.items() if v.max() == 0}
+
+
+def test_an_exit_within_the_window_of_a_segment_boundary_counts_for_both_segments(small):
+    a = small
+    h = float(a.options["h"])
+    w = h / FACTOR
+    q, k = next((q, k) for q in range(a.num_triangles) for k in range(3)
+                if a.triangulation.neighbors[q, k] >= 0 and len(a.states.span[a.states.first[q, k]:]) > 2)
+    geom = a.geometry(q)
+    p0, p1 = a.triangles[q, k], a.triangles[q, (k + 1) % 3]
+    u = (p1 - p0) / np.hypot(*(p1 - p0))
+    outward = np.array([u[1], -u[0]])
+    b = float(geom.breaks[k][1])
+    points = np.array([p0 + t * u + a.delta * outward for t in (b + 0.3 * w, b + 1.5 * w, b - 1.5 * w)])
+    keys = landing_keys(geom, a.workspace.free, np.full(3, k), points, a.failure, a.unresolved, w)
+    plain = landing_columns(geom, a.workspace.free, np.full(3, k), points, a.failure, a.unresolved)
+    assert set(keys[0][keys[0] >= 0]) == {plain[1], plain[2]} and plain[1] != plain[2]
+    assert list(keys[1]) == [plain[1], -1, -1] and list(keys[2]) == [plain[2], -1, -1]
+
+
+def test_entry_states_reaching_an_obstacle_can_fail_surely(small):
+    a = small
+    h = float(a.options["h"])
+    walled = 0
+    for s in range(len(a.states)):
+        q, e = int(a.states.triangle[s]), int(a.states.edge[s])
+        geom = a.geometry(q)
+        limits = entry_limits(geom, a.workspace.free, e, *a.states.span[s], a.delta, h / FACTOR, a.failure,
+                              a.unresolved)
+        if not any(list(key) == [a.failure, -1, -1] for key in limits):
+            continue
+        walled += 1
+        for action in a.actions(q):
+            iv = a.state_intervals(s, action)
+            assert iv[a.failure][1] == 1.0
+            assert all(lo == 0.0 for succ, (lo, hi) in iv.items() if succ != a.failure)
+    assert walled > 0
 
 
 def test_intervals_at_a_point_and_the_hull(small):
@@ -153,7 +193,7 @@ def _landing_by_point(a, q, action, rows, entry_points, offsets, failure, unreso
     nodes ``rows`` of ``q`` where each landing in an entry state goes to that state's entry node
     nearest to the landing point."""
     h = float(a.options["h"])
-    geom = triangle_geometry(a.triangulation, a.states, q, a.delta, h)
+    geom = a.geometry(q)
     fine = fine_lattice(a.domain(q), a.workspace.free, h=h, directions=8, origin=a.frame["origin"])
     lookup = nearest_in_table(node_table(a.chain_nodes(q), a.domain(q), **a.frame), fine.points, **a.frame)
     policy = a.node_policy(q, action)[lookup].astype(np.int64)
@@ -196,7 +236,8 @@ def _chain_point_mdp(a):
     for s in range(len(a.states)):
         q = int(a.states.triangle[s])
         landing = a.landing(q, a.actions(q)[0])
-        samples.append(entry_samples(landing, a.triangles[q], int(a.states.edge[s]), *a.states.span[s], a.delta, h / 3))
+        samples.append(entry_samples(landing, a.triangles[q], int(a.states.edge[s]), *a.states.span[s], a.delta,
+                                     h / FACTOR))
     entry_points = [a.landing(int(a.states.triangle[s]), a.actions(int(a.states.triangle[s]))[0]).points[samples[s]]
                     for s in range(len(samples))]
     offsets = np.concatenate([[0], np.cumsum([len(r) for r in samples])])
@@ -311,8 +352,12 @@ def test_landing_chain_recomputes_the_build_bitwise(small):
     q = small.start_triangle
     for action in small.actions(q):
         landing = landing_chain(small, q, action)
-        near = np.flatnonzero(np.hypot(*(landing.points - np.array(small.workspace.start)).T) <= 1.5 * small.options["h"])
-        succ, lo, hi = state_intervals(landing.columns, landing.probs, near if len(near) else np.array([0]),
+        start = np.array(small.workspace.start)
+        near = np.flatnonzero(np.hypot(*(landing.points - start).T) <= 1.5 * small.options["h"])
+        geom = small.geometry(q)
+        limits = point_limits(geom, small.workspace.free, start, small.options["h"] / FACTOR, small.failure,
+                              small.unresolved)
+        succ, lo, hi = state_intervals(*interval_samples(landing, near if len(near) else np.array([0]), limits),
                                        small.unresolved)
         c = small.imdp.choice_offsets[small.start_state] + small.actions(q).index(action)
         b0, b1 = small.imdp.branch_offsets[c], small.imdp.branch_offsets[c + 1]

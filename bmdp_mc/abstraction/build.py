@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import shapely
 
 from ..errors import BmdpError
 from ..parallel import parallel_map
@@ -24,8 +25,9 @@ from ..workspace import Workspace, load_workspace
 from .chain import DIRECTION_COUNTS, nearest_in_table, node_table, triangle_chain
 from .controllers import TIME_WEIGHT, solve_batch
 from .entry import (
-    DELTA, FACTOR, FIRST, PRUNE, RATIO, Landing, TriangleGeometry, domain_corners, domain_planes, edge_breaks,
-    entry_samples, fine_lattice, landing_solve, start_samples, state_intervals,
+    DELTA, FACTOR, FIRST, PRUNE, RATIO, WINDOW, Landing, TriangleGeometry, domain_corners, domain_planes, edge_breaks,
+    entry_limits, entry_samples, fine_lattice, interval_samples, landing_solve, point_limits, start_samples,
+    state_intervals,
 )
 from .intervals import FAILURE_LABEL, UNRESOLVED_LABEL, assemble_imdp
 from .model import Abstraction, EntryStates
@@ -43,8 +45,9 @@ DEFAULT_DIRECTIONS = 8
 #: point and no lattice arm ends exactly on a triangle corner.
 ORIGIN = (0.3183098861837907, 0.5772156649015329)
 #: Version of the construction (stored in ``options``; bumped when the same options give other
-#: intervals): 1 node extremes, 2 extremes beyond a margin, 3 entry states with the switching rule.
-CONSTRUCTION = 3
+#: intervals): 1 node extremes, 2 extremes beyond a margin, 3 entry states with the switching rule, 4 entry
+#: states with landing windows and immediate-exit limits.
+CONSTRUCTION = 4
 #: Triangles per batch (one block-diagonal solve); fixed so results do not depend on ``jobs``.
 BATCH = 24
 
@@ -75,8 +78,9 @@ def entry_states(tri: Triangulation, h: float) -> EntryStates:
     )
 
 
-def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: float, h: float) -> TriangleGeometry:
-    """The :class:`~.entry.TriangleGeometry` of triangle ``q``."""
+def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: float, h: float,
+                      free: object) -> TriangleGeometry:
+    """The :class:`~.entry.TriangleGeometry` of triangle ``q`` in the free space ``free``."""
     pts, nb = tri.points, tri.neighbors
     corners = pts[q]
     breaks, first, planes = [], np.full(3, -1, dtype=np.int64), []
@@ -90,8 +94,12 @@ def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: fl
         j = int(np.flatnonzero(nb[r] == q)[0])
         first[k] = states.first[r, j]
         planes.append(domain_planes(pts[r], nb[r] >= 0, delta))
-    return TriangleGeometry(corners=corners, interior=nb[q] >= 0, breaks=tuple(breaks), first_state=first,
-                            neighbour_planes=tuple(planes))
+    interior = nb[q] >= 0
+    dom = domain_corners(corners, interior, delta)
+    near = shapely.box(*(dom.min(axis=0) - 2 * h), *(dom.max(axis=0) + 2 * h))
+    return TriangleGeometry(corners=corners, interior=interior, breaks=tuple(breaks), first_state=first,
+                            neighbour_planes=tuple(planes), planes=domain_planes(corners, interior, delta),
+                            walls=shapely.intersection(free.boundary, near))
 
 
 def _solve_triangles(
@@ -126,12 +134,17 @@ def _solve_triangles(
         solved = _landings(dom, chain, g, done, free, h=h, sigma=sigma, umax=umax, directions=directions,
                            failure=failure, unresolved=unresolved)
         hf = h / FACTOR
-        rows = [_nonempty(entry_samples(solved[0], g.corners, e, lo, hi, delta, hf), solved[0], g.corners, e, lo, hi,
-                          delta) for e, lo, hi in states[t]]
-        intervals.append([[state_intervals(x.columns, x.probs, r, unresolved) for x in solved] for r in rows])
+        per_state = []
+        for e, lo, hi in states[t]:
+            rows = _nonempty(entry_samples(solved[0], g.corners, e, lo, hi, delta, hf), solved[0], g.corners, e, lo,
+                             hi, delta)
+            limits = entry_limits(g, free, e, lo, hi, delta, hf, failure, unresolved)
+            per_state.append([state_intervals(*interval_samples(x, rows, limits), unresolved) for x in solved])
+        intervals.append(per_state)
         if start is not None and start[0] == t:
             near = start_samples(solved[0], start[1], 1.5 * h)
-            start_rows = [state_intervals(x.columns, x.probs, near, unresolved) for x in solved]
+            limits = point_limits(g, free, start[1], hf, failure, unresolved)
+            start_rows = [state_intervals(*interval_samples(x, near, limits), unresolved) for x in solved]
     return nodes, policies, intervals, start_rows
 
 
@@ -150,7 +163,7 @@ def landing_chain(abstraction: Abstraction, q: int, action: int) -> Landing:
     A = abstraction
     h, delta = float(A.options["h"]), A.delta
     sigma, umax = float(A.workspace.robot.sigma), float(A.workspace.robot.umax)
-    geom = triangle_geometry(A.triangulation, A.states, q, delta, h)
+    geom = A.geometry(q)
     dom = domain_corners(geom.corners, geom.interior, delta)
     chain = triangle_chain(dom, h=h, sigma=sigma, umax=umax, directions=int(A.options["directions"]),
                            origin=tuple(np.array(ORIGIN) * h))
@@ -216,7 +229,7 @@ def build(
     q0 = int(tri.locate(np.array([ws.start]))[0])
     if q0 < 0:
         raise AbstractionError(f"the start point {ws.start} lies in no triangle")
-    geoms = [triangle_geometry(tri, states, q, delta, h) for q in range(n)]
+    geoms = [triangle_geometry(tri, states, q, delta, h, ws.free) for q in range(n)]
     per_triangle = [[] for _ in range(n)]
     for s in range(count):
         per_triangle[states.triangle[s]].append((int(states.edge[s]), float(states.span[s, 0]), float(states.span[s, 1])))
@@ -256,6 +269,7 @@ def build(
             "first": FIRST,
             "ratio": RATIO,
             "prune": PRUNE,
+            "window": WINDOW,
             "time_weight": TIME_WEIGHT,
             "batch": BATCH,
         },

@@ -25,32 +25,41 @@ can leave through the adjacent edge almost surely, so those states must be small
 so both triangles of an edge number the same segments. The start point has a state of its own.
 
 **Intervals.** For each (triangle, action) the chain on a lattice :data:`FACTOR` times finer than the
-controllers' lattice covers ``D_q`` (points outside the free space are failure); one band LU
-factorisation with one right-hand side per successor column (every entry segment of every
-neighbour, failure, ``U``) gives every node's *landing distribution*. The interval of a successor
-for an entry state is ``[min, max]`` of its column over the fine nodes within one fine spacing of the
-state's part of the entry line. Successors whose largest probability is below :data:`PRUNE` are
-merged into ``U`` (their interval sums added), which keeps the model small and is sound for both
-bounds.
+controllers' lattice covers ``D_q`` (points outside the free space are failure); one sparse LU
+factorisation with one right-hand side per *landing key* gives every node's landing distribution.
+A lattice arm that leaves the domain ends at one point of a side, while the robot's exit point is
+spread around it by up to about a fine spacing, so an exit is classified at its end point and at the
+points :data:`WINDOW` fine spacings to either side along the side: its key is the set of successor
+states found (one state, or two or three where a segment boundary, the end of a neighbour's domain or
+an obstacle lies within the window). A key's mass counts surely for its state if it has one, and
+possibly for each of its states otherwise. The interval of a successor for an entry state is
+``[min, max]`` over the fine nodes within one fine spacing of the state's part of the entry line, of
+its sure and of its possible mass. Where that part of the entry line reaches (within a fine spacing)
+an obstacle or another side of ``D_q``, the robot's exit probabilities there tend to those of an
+immediate exit, which the lattice does not resolve; that limit (failure, or the landing key at the
+foot point on the side) is included as one more sample. Successors whose largest probability is
+below :data:`PRUNE` are merged into ``U``, which keeps the model small and is sound for both bounds.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import shapely
 
 from scipy.sparse import csc_matrix, identity
-from scipy.sparse.linalg import splu
 
 from .chain import LATTICE_VECTORS, direction_table, fitted_rates, lattice_subset, to_lattice
 from .montecarlo import edge_frames
+from .sparse_lu import solve_many
 
 __all__ = [
-    "DELTA", "FACTOR", "FIRST", "RATIO", "PRUNE", "domain_planes", "domain_corners", "edge_breaks",
-    "segment_of", "TriangleGeometry", "FineLattice", "fine_lattice", "landing_columns", "Landing", "landing_solve",
-    "entry_samples", "start_samples", "state_intervals",
+    "DELTA", "FACTOR", "FIRST", "RATIO", "PRUNE", "WINDOW", "domain_planes", "domain_corners", "edge_breaks",
+    "segment_of", "TriangleGeometry", "FineLattice", "fine_lattice", "landing_columns", "landing_keys", "Landing",
+    "landing_solve", "entry_samples", "start_samples", "entry_limits", "point_limits", "interval_samples",
+    "state_intervals",
 ]
 
 #: Switching depth in lattice spacings ``h``.
@@ -63,6 +72,10 @@ FIRST = 1.0
 RATIO = 2.0
 #: Successors below this largest probability are merged into the unresolved successor.
 PRUNE = 1e-7
+#: Column ordering of the landing chains' sparse LU factorisations (SuperLU's ``permc_spec``).
+ORDERING = "COLAMD"
+#: Half-width, in fine spacings, of the window along a side around a lattice arm's exit point.
+WINDOW = 1.0
 
 
 def domain_planes(corners: np.ndarray, interior: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +120,8 @@ class TriangleGeometry:
     segment boundaries of edge ``k`` (from corner ``k``); ``first_state[k]`` the state number of
     segment 0 *as numbered by the neighbour* (the neighbour numbers from its own corner, i.e. from
     corner ``k + 1`` of this triangle), -1 without neighbour; ``neighbour_planes[k]`` the neighbour's
-    domain planes (normals (3, 2), offsets (3,)) or None.
+    domain planes (normals (3, 2), offsets (3,)) or None; ``planes`` the triangle's own domain planes;
+    ``walls`` the part of the free-space boundary near the domain (a shapely geometry).
     """
 
     corners: np.ndarray
@@ -115,6 +129,8 @@ class TriangleGeometry:
     breaks: tuple[np.ndarray, np.ndarray, np.ndarray]
     first_state: np.ndarray
     neighbour_planes: tuple
+    planes: tuple[np.ndarray, np.ndarray]
+    walls: object
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,14 +201,61 @@ def landing_columns(geom: TriangleGeometry, free: object, side: np.ndarray, poin
     return out
 
 
+def landing_keys(geom: TriangleGeometry, free: object, side: np.ndarray, points: np.ndarray, failure: int,
+                 unresolved: int, width: float) -> np.ndarray:
+    """(m, 3) landing keys of exits through ``side`` (m,) at ``points`` (m, 2): the distinct successor
+    states (:func:`landing_columns`) at the point and ``width`` to either side of it along the side,
+    in decreasing order, padded with -1."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    c = geom.corners
+    along = np.roll(c, -1, axis=0) - c
+    along /= np.hypot(along[:, 0], along[:, 1])[:, None]
+    shift = width * along[side]
+    cols = np.sort(np.stack([landing_columns(geom, free, side, pts + f * shift, failure, unresolved)
+                             for f in (-1.0, 0.0, 1.0)], axis=1), axis=1)
+    keys = np.stack([cols[:, 0], np.where(cols[:, 1] != cols[:, 0], cols[:, 1], -1),
+                     np.where(cols[:, 2] != cols[:, 1], cols[:, 2], -1)], axis=1)
+    return -np.sort(-keys, axis=1)
+
+
+def _membership(keys: np.ndarray, successors: np.ndarray) -> np.ndarray:
+    """(K, C) whether successor ``c`` belongs to key ``k``."""
+    return (keys[:, :, None] == successors[None, None, :]).any(axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class Landing:
-    """The landing distribution of one (triangle, action): at the fine nodes ``points`` (m, 2),
-    ``probs`` (m, C) over the successor states ``columns``."""
+    """The landing distribution of one (triangle, action): at the fine nodes ``points`` (m, 2), the
+    probability ``mass`` (m, K) of each landing key ``keys`` (K, 3) (see :func:`landing_keys`)."""
 
     points: np.ndarray
-    columns: np.ndarray
-    probs: np.ndarray
+    keys: np.ndarray
+    mass: np.ndarray
+
+    @cached_property
+    def columns(self) -> np.ndarray:
+        """(C,) the successor states of the keys, increasing."""
+        return np.unique(self.keys[self.keys >= 0])
+
+    @cached_property
+    def _tables(self) -> tuple[np.ndarray, np.ndarray]:
+        member = _membership(self.keys, self.columns)
+        return member.astype(float), (member & (member.sum(axis=1) == 1)[:, None]).astype(float)
+
+    def possible(self, rows: np.ndarray) -> np.ndarray:
+        """(r, C) at the nodes ``rows``: per successor the mass of the keys it belongs to."""
+        return self.mass[rows] @ self._tables[0]
+
+    def sure(self, rows: np.ndarray) -> np.ndarray:
+        """(r, C) at the nodes ``rows``: per successor the mass of its own single-state key."""
+        return self.mass[rows] @ self._tables[1]
+
+    @cached_property
+    def probs(self) -> np.ndarray:
+        """(m, C) a point estimate of each successor's probability: a key's mass split equally among
+        its states."""
+        member = _membership(self.keys, self.columns)
+        return self.mass @ (member / member.sum(axis=1, keepdims=True))
 
 
 def landing_solve(
@@ -200,7 +263,7 @@ def landing_solve(
     umax: float, failure: int, unresolved: int,
 ) -> Landing:
     """The landing distribution of every fine node under the direction indices ``policy`` (m,): one
-    sparse LU factorisation, one right-hand side per successor state."""
+    sparse LU factorisation, one right-hand side per landing key."""
     m = fine.size
     table = direction_table(directions)
     column = np.searchsorted(fine.vectors, table[policy])  # (m, 4)
@@ -212,15 +275,20 @@ def landing_solve(
     li, lj = np.nonzero(dest >= m)
     d = dest[li, lj]
     at_side = d < m + 3
-    succ = np.full(len(d), failure, dtype=np.int64)
-    succ[at_side] = landing_columns(geom, free, d[at_side] - m, fine.ends[li[at_side], column[li[at_side], lj[at_side]]],
-                                    failure, unresolved)
-    columns, which = np.unique(succ, return_inverse=True)
-    rhs = np.zeros((m, len(columns)))
-    np.add.at(rhs, (li, which), prob[li, lj])
+    keys = np.full((len(d), 3), -1, dtype=np.int64)
+    keys[:, 0] = failure
+    keys[at_side] = landing_keys(geom, free, d[at_side] - m, fine.ends[li[at_side], column[li[at_side], lj[at_side]]],
+                                 failure, unresolved, WINDOW * fine.h)
+    distinct, which = np.unique(keys, axis=0, return_inverse=True)
+    rhs = np.zeros((m, len(distinct)))
+    np.add.at(rhs, (li, which.reshape(-1)), prob[li, lj])
     r, c = np.nonzero(dest < m)
     system = identity(m, format="csc") - csc_matrix((prob[r, c], (r, dest[r, c])), shape=(m, m))
-    return Landing(points=fine.points, columns=columns, probs=splu(system, permc_spec="MMD_AT_PLUS_A").solve(rhs))
+    mass = solve_many(system, rhs, permc_spec=ORDERING)
+    total = mass.sum(axis=1)
+    if np.any(np.abs(total - 1.0) > 1e-9):
+        raise ArithmeticError(f"a landing distribution sums to {float(total[np.argmax(np.abs(total - 1))])!r}, not 1")
+    return Landing(points=fine.points, keys=distinct, mass=mass)
 
 
 def entry_samples(chain: Landing, corners: np.ndarray, edge: int, lo: float, hi: float, delta: float,
@@ -243,24 +311,92 @@ def start_samples(chain: Landing, point: np.ndarray, radius: float) -> np.ndarra
     return near if len(near) else np.array([int(np.argmin(gap))])
 
 
-def state_intervals(columns: np.ndarray, probs: np.ndarray, rows: np.ndarray, unresolved: int
+def entry_limits(geom: TriangleGeometry, free: object, edge: int, lo: float, hi: float, delta: float, hf: float,
+                 failure: int, unresolved: int) -> np.ndarray:
+    """(L, 3) landing keys of the immediate exits that the part of the entry line of ``edge`` between
+    positions ``lo`` and ``hi`` along it reaches within ``hf``: failure where it comes that close to an
+    obstacle, the key at the foot point on each other side of the domain it comes that close to."""
+    c = geom.corners
+    a, b = c[edge], c[(edge + 1) % 3]
+    length = float(np.hypot(*(b - a)))
+    u = (b - a) / length
+    inward = np.array([-u[1], u[0]])
+    origin = a + delta * inward
+    normal_r, offset_r = geom.neighbour_planes[edge]
+    side = normal_r @ inward > -1.0 + 1e-9  # all but the neighbour's side on this edge
+    normal = np.concatenate([geom.planes[0], normal_r[side]])
+    offset = np.concatenate([geom.planes[1], offset_r[side]])
+    slope, base = normal @ u, normal @ origin - offset
+    flat = np.abs(slope) < 1e-12
+    if np.any(flat & (base <= 0.0)):
+        return np.zeros((0, 3), dtype=np.int64)
+    with np.errstate(divide="ignore"):
+        cut = -base / slope
+    t0 = max(lo, -2.0 * length, float(np.max(cut[~flat & (slope > 0)], initial=-np.inf)))
+    t1 = min(hi, 3.0 * length, float(np.min(cut[~flat & (slope < 0)], initial=np.inf)))
+    if t1 <= t0:
+        return np.zeros((0, 3), dtype=np.int64)
+    ends = origin + np.array([t0, t1])[:, None] * u
+    out = [[failure, -1, -1]] if shapely.distance(shapely.LineString(ends), geom.walls) < hf else []
+    for x in ends:
+        out.extend(point_limits(geom, free, x, hf, failure, unresolved, skip=edge, walls=False).tolist())
+    return np.unique(np.array(out, dtype=np.int64).reshape(-1, 3), axis=0)
+
+
+def point_limits(geom: TriangleGeometry, free: object, point: np.ndarray, hf: float, failure: int,
+                 unresolved: int, *, skip: int = -1, walls: bool = True) -> np.ndarray:
+    """(L, 3) landing keys of the immediate exits near ``point`` (within ``hf``): failure next to an
+    obstacle (checked if ``walls``), the key at the foot point on each side of the domain (but
+    ``skip``) that close."""
+    x = np.asarray(point, dtype=float).reshape(2)
+    out = [[failure, -1, -1]] if walls and shapely.distance(shapely.Point(x), geom.walls) < hf else []
+    normal, offset = geom.planes
+    gap = normal @ x - offset
+    for k in np.flatnonzero(gap < hf):
+        if k == skip:
+            continue
+        if not geom.interior[k]:
+            out.append([failure, -1, -1])
+            continue
+        foot = x - gap[k] * normal[k]
+        out.extend(landing_keys(geom, free, np.array([k]), foot[None], failure, unresolved, WINDOW * hf).tolist())
+    return np.array(out, dtype=np.int64).reshape(-1, 3)
+
+
+def interval_samples(landing: Landing, rows: np.ndarray, limits: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(successors (C,), possible (r, C), sure (r, C)) of the samples behind one state's intervals:
+    the fine nodes ``rows`` of ``landing`` and one immediate exit per landing key of ``limits`` (L, 3)."""
+    succ, possible, sure = landing.columns, landing.possible(rows), landing.sure(rows)
+    if not len(limits):
+        return succ, possible, sure
+    every = np.union1d(succ, limits[limits >= 0])
+    if len(every) > len(succ):
+        at = np.searchsorted(every, succ)
+        wide = np.zeros((len(rows), len(every)))
+        wide[:, at] = possible
+        possible, wide = wide, np.zeros((len(rows), len(every)))
+        wide[:, at] = sure
+        sure, succ = wide, every
+    member = _membership(limits, succ)
+    return succ, np.vstack([possible, member]), np.vstack([sure, member & (member.sum(axis=1) == 1)[:, None]])
+
+
+def state_intervals(successors: np.ndarray, possible: np.ndarray, sure: np.ndarray, unresolved: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(successors, lo, hi) over the fine nodes ``rows``: min/max per column, columns whose max is
-    below :data:`PRUNE` merged into ``unresolved`` (lower and upper bounds summed)."""
-    p = probs[rows]
-    total = p.sum(axis=1)
-    if np.any(np.abs(total - 1.0) > 1e-9):
-        raise ArithmeticError(f"a landing distribution sums to {float(total[np.argmax(np.abs(total - 1))])!r}, not 1")
-    p = np.clip(p, 0.0, 1.0)
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    small = (hi < PRUNE) | (columns == unresolved)
-    keep = ~small & (hi > 0.0)
-    succ, lo_k, hi_k = columns[keep], lo[keep], hi[keep]
-    u_hi = float(np.minimum(p[:, small].sum(axis=1).max(initial=0.0), 1.0)) if small.any() else 0.0
-    if u_hi > 0.0:
-        u_lo = float(p[:, small].sum(axis=1).min())
-        order = np.searchsorted(succ, unresolved)
-        succ = np.insert(succ, order, unresolved)
-        lo_k = np.insert(lo_k, order, u_lo)
-        hi_k = np.insert(hi_k, order, u_hi)
-    return succ, lo_k, hi_k
+    """(successors, lo, hi) over samples (rows) of each successor's ``possible`` and ``sure`` mass: the
+    min of the sure and the max of the possible mass; successors whose largest possible mass is below
+    :data:`PRUNE` merged into ``unresolved`` (their masses summed)."""
+    succ, possible, sure = successors, np.clip(possible, 0.0, 1.0), np.clip(sure, 0.0, 1.0)
+    small = (possible.max(axis=0) < PRUNE) | (succ == unresolved)
+    if small.any():
+        keep = ~small
+        at = int(np.searchsorted(succ[keep], unresolved))
+        merged_possible = np.minimum(possible[:, small].sum(axis=1), 1.0)
+        merged_sure = sure[:, small].sum(axis=1)
+        succ = np.insert(succ[keep], at, unresolved)
+        possible = np.insert(possible[:, keep], at, merged_possible, axis=1)
+        sure = np.insert(sure[:, keep], at, merged_sure, axis=1)
+    lo, hi = sure.min(axis=0), np.minimum(possible.max(axis=0), 1.0)
+    keep = hi > 0.0
+    return succ[keep], lo[keep], hi[keep]

@@ -327,6 +327,18 @@ class Abstraction:
         return self._cache[key]
 
     # ------------------------------------------------------------------ the chain's predictions
+    def geometry(self, q: int):
+        """The :class:`~.entry.TriangleGeometry` of ``q`` (what its landing chains know of it and its
+        neighbours)."""
+        from .build import triangle_geometry
+
+        key = ("geometry", q)
+        if key not in self._cache:
+            self._check_triangle(q)
+            self._cache[key] = triangle_geometry(self.triangulation, self.states, q, self.delta,
+                                                 float(self.options["h"]), self.workspace.free)
+        return self._cache[key]
+
     def landing(self, q: int, action: int):
         """The landing distribution of (``q``, ``action``) (:class:`~.entry.Landing`), recomputed
         bitwise as in the build."""

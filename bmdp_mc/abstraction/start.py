@@ -6,7 +6,7 @@ import numpy as np
 
 from ..errors import BmdpError
 from ..imdp import IMDP
-from .entry import start_samples, state_intervals
+from .entry import FACTOR, interval_samples, point_limits, start_samples, state_intervals
 from .intervals import IDLE_ACTION
 from .model import Abstraction
 
@@ -15,12 +15,19 @@ __all__ = ["start_model", "point_intervals"]
 
 def point_intervals(abstraction: Abstraction, q: int, action: int, point: np.ndarray) -> dict[int, tuple[float, float]]:
     """``{successor state: (lo, hi)}`` of a start state at ``point`` in ``q`` under the action aiming at
-    ``action``: the [min, max] of the landing distribution over the chain's nodes within 1.5 h."""
-    landing = abstraction.landing(q, action)
-    succ, lo, hi = state_intervals(landing.columns, landing.probs,
-                                   start_samples(landing, point, 1.5 * float(abstraction.options["h"])),
-                                   abstraction.unresolved)
+    ``action``: the [min, max] of the landing distribution over the chain's nodes within 1.5 h (and
+    the immediate exits within a fine spacing, :func:`~.entry.point_limits`)."""
+    succ, lo, hi = _point_rows(abstraction, q, action, np.asarray(point, dtype=float))
     return {int(s): (float(a), float(b)) for s, a, b in zip(succ, lo, hi)}
+
+
+def _point_rows(a: Abstraction, q: int, action: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(successors, lo, hi) of a start state at ``point`` in ``q``, as the build computes them."""
+    h = float(a.options["h"])
+    landing = a.landing(q, action)
+    geom = a.geometry(q)
+    limits = point_limits(geom, a.workspace.free, point, h / FACTOR, a.failure, a.unresolved)
+    return state_intervals(*interval_samples(landing, start_samples(landing, point, 1.5 * h), limits), a.unresolved)
 
 
 def start_model(abstraction: Abstraction, point: tuple[float, float]) -> IMDP:
@@ -33,9 +40,7 @@ def start_model(abstraction: Abstraction, point: tuple[float, float]) -> IMDP:
         raise BmdpError(f"start point ({x[0]:g}, {x[1]:g}) lies outside the free space")
     rows = []
     for action in A.actions(q):
-        landing = A.landing(q, action)
-        rows.append(state_intervals(landing.columns, landing.probs,
-                                    start_samples(landing, x, 1.5 * float(A.options["h"])), A.unresolved))
+        rows.append(_point_rows(A, q, action, x))
     s = A.start_state
     c0, c1 = int(m.choice_offsets[s]), int(m.choice_offsets[s + 1])
     b0, b1 = int(m.branch_offsets[c0]), int(m.branch_offsets[c1])

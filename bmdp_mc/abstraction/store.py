@@ -25,9 +25,9 @@ from .model import Abstraction, EntryStates
 __all__ = ["FORMAT", "save", "load"]
 
 #: Format identifier and version written into every file.
-FORMAT = "bmdp_mc-abstraction/2"
+FORMAT = "bmdp_mc-abstraction/3"
 #: Older format versions, refused with the command that rebuilds them.
-OLD_FORMATS = ("bmdp_mc-abstraction/1",)
+OLD_FORMATS = ("bmdp_mc-abstraction/1", "bmdp_mc-abstraction/2")
 
 _ARRAYS = {
     "imdp_choice_offsets": np.int64,
@@ -107,7 +107,7 @@ def load(path: str | Path) -> Abstraction:
     except AbstractionFileError as exc:
         if any(repr(old) in str(exc) for old in OLD_FORMATS):
             raise AbstractionFileError(
-                f"{path}: made by an older construction (intervals over triangles, not entry states); "
+                f"{path}: made by an older construction of the intervals; "
                 "rebuild it with: bmdp-mc abstract WORKSPACE -o FILE"
             ) from None
         raise

@@ -25,7 +25,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .build import triangle_geometry
 from .entry import domain_planes, landing_columns
 from .model import Abstraction
 from .montecarlo import edge_frames, simulate_local_exits
@@ -130,8 +129,8 @@ def simulate_successors(a: Abstraction, q: int, action: int, start: np.ndarray, 
                         rng: np.random.Generator) -> tuple[np.ndarray, int]:
     """Successor state reached by each of ``paths`` simulated paths from ``start`` under (``q``,
     ``action``), and the number of paths still inside after the time cap (left out)."""
-    h, delta = float(a.options["h"]), a.delta
-    geom = triangle_geometry(a.triangulation, a.states, q, delta, h)
+    delta = a.delta
+    geom = a.geometry(q)
     domain = a.domain(q)
     free = a.workspace.free
     sample = simulate_local_exits(
