@@ -326,6 +326,15 @@ def test_old_construction_files_are_refused_with_the_command_to_rebuild(small, t
     np.savez(path, **members)
     with pytest.raises(AbstractionFileError, match="older construction.*bmdp-mc abstract"):
         load(path)
+    small.save(path)
+    with np.load(path) as data:
+        members = {k: data[k] for k in data.files}
+    meta = json.loads(members["meta"].tobytes())
+    meta["options"]["construction"] = 3
+    members["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    np.savez(path, **members)
+    with pytest.raises(AbstractionFileError, match="construction 3 .* uses 4; rebuild it with: bmdp-mc abstract"):
+        load(path)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     with pytest.raises(AbstractionFileError, match="not an abstraction file"):

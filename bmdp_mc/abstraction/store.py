@@ -20,6 +20,7 @@ from ..imdp import IMDP
 from ..npzfile import read_members, typed_meta
 from ..triangulation import Triangulation
 from ..workspace import Workspace
+from .build import CONSTRUCTION
 from .model import Abstraction, EntryStates
 
 __all__ = ["FORMAT", "save", "load"]
@@ -112,9 +113,16 @@ def load(path: str | Path) -> Abstraction:
             ) from None
         raise
     try:
-        return _decode(members)
+        abstraction = _decode(members)
     except (KeyError, ValueError, TypeError, IndexError, BmdpError) as exc:
         raise AbstractionFileError(f"{path}: corrupt abstraction file ({exc})") from None
+    made = abstraction.options.get("construction")
+    if made != CONSTRUCTION:
+        raise AbstractionFileError(
+            f"{path}: made by construction {made} of the intervals, this version uses {CONSTRUCTION}; "
+            "rebuild it with: bmdp-mc abstract WORKSPACE -o FILE"
+        )
+    return abstraction
 
 
 def _decode(members: dict[str, np.ndarray]) -> Abstraction:
