@@ -99,7 +99,7 @@ def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: fl
     near = shapely.box(*(dom.min(axis=0) - 2 * h), *(dom.max(axis=0) + 2 * h))
     return TriangleGeometry(corners=corners, interior=interior, breaks=tuple(breaks), first_state=first,
                             neighbour_planes=tuple(planes), planes=domain_planes(corners, interior, delta),
-                            walls=shapely.intersection(free.boundary, near))
+                            walls=shapely.intersection(free.boundary, near), corner=delta)
 
 
 def _solve_triangles(

@@ -14,7 +14,9 @@ leaves ``D_q`` through side ``k`` at a point ``x``:
 * otherwise (a corner zone: ``x`` is past the end of the shared edge, outside ``D_{q_k}``, or past
   the end of a boundary edge in free space): the abstraction does not say which state comes next;
   this outcome is the *unresolved* successor ``U``, counted as failure by every lower bound and as
-  acceptance by every upper bound.
+  acceptance by every upper bound. So is a hand-over to ``q_k`` at a point less than ``delta`` inside
+  another side of ``D_{q_k}`` (next to a vertex, where the robot could be handed on again at once and
+  circle the vertex): ``q_k`` takes over, and the abstraction does not follow it.
 
 The DFA reads the region of each triangle that takes over (the triangles in charge, in order).
 
@@ -131,6 +133,7 @@ class TriangleGeometry:
     neighbour_planes: tuple
     planes: tuple[np.ndarray, np.ndarray]
     walls: object
+    corner: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,7 +194,7 @@ def landing_columns(geom: TriangleGeometry, free: object, side: np.ndarray, poin
         if not len(sel) or not geom.interior[k]:
             continue
         normal, offset = geom.neighbour_planes[k]
-        inside = (pts[sel] @ normal.T - offset).min(axis=1) > 0.0
+        inside = (pts[sel] @ normal.T - offset).min(axis=1) > geom.corner
         a, b = c[k], c[(k + 1) % 3]
         length = float(np.hypot(*(b - a)))
         t = (pts[sel] - a) @ (b - a) / length
@@ -325,7 +328,7 @@ def entry_limits(geom: TriangleGeometry, free: object, edge: int, lo: float, hi:
     normal_r, offset_r = geom.neighbour_planes[edge]
     side = normal_r @ inward > -1.0 + 1e-9  # all but the neighbour's side on this edge
     normal = np.concatenate([geom.planes[0], normal_r[side]])
-    offset = np.concatenate([geom.planes[1], offset_r[side]])
+    offset = np.concatenate([geom.planes[1] + geom.corner, offset_r[side]])
     slope, base = normal @ u, normal @ origin - offset
     flat = np.abs(slope) < 1e-12
     if np.any(flat & (base <= 0.0)):

@@ -158,9 +158,10 @@ class Abstraction:
     def intervals(self, q: int, action: int, *, entry: np.ndarray | None = None) -> dict[int, tuple[float, float]]:
         """``{successor triangle or failure: (lo, hi)}`` for ``q``'s controller aiming at ``action``.
 
-        With ``entry`` (a point where :meth:`switch` hands a robot to ``q``, about :attr:`delta` inside
-        one of its edges, or the start point): the bounds over the entry state that point belongs
-        to. Without: the hull over all entry states of ``q`` (and the start state, in the start
+        With ``entry`` (a point where :meth:`switch` hands a robot to ``q``, :attr:`delta` inside one
+        of its edges and more than :attr:`delta` inside the other sides of its domain, so that the
+        abstraction resolves the hand-over; or the start point): the bounds over the entry state that
+        point belongs to. Without: the hull over all entry states of ``q`` (and the start state, in the start
         triangle). Successor triangles are the triangles in charge next; ``failure`` and
         :attr:`unresolved` (a corner-zone hand-over) are themselves.
         """

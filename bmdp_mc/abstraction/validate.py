@@ -6,8 +6,8 @@ point until they leave the triangle's domain or touch an obstacle
 neighbour's entry state, failure or unresolved, :func:`~.entry.landing_columns`). Two kinds of start:
 
 * **entry** points: on the entry line of a random edge with a free neighbour (the switching depth
-  inside it), half of them uniform along the part of the line a robot can land on, half within 0.1
-  of an end of the edge; compared with the intervals of the entry state the point belongs to;
+  inside it), half of them uniform along the part of the line where a hand-over is resolved, half
+  within 0.1 of an end of the edge; compared with the intervals of the entry state the point belongs to;
 * **interior** points: uniform in the triangle; compared with the intervals the abstraction gives a
   start state there (:func:`~.start.point_intervals`).
 
@@ -194,8 +194,9 @@ def random_point(corners: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def entry_point(a: Abstraction, q: int, rng: np.random.Generator, *, near_end: bool) -> np.ndarray:
     """A random point of an entry line of ``q`` where a robot can be handed to ``q``: on the line
-    :attr:`~.model.Abstraction.delta` inside a random edge with a free neighbour, inside the domains
-    of ``q`` and of that neighbour and in the free space; ``near_end``: within 0.1 of an end of the edge."""
+    :attr:`~.model.Abstraction.delta` inside a random edge with a free neighbour, inside the domain of
+    that neighbour, more than ``delta`` inside the other sides of the domain of ``q`` (a resolved
+    hand-over) and in the free space; ``near_end``: within 0.1 of an end of the edge."""
     nb = a.triangulation.neighbors[q]
     edges = [k for k in range(3) if nb[k] >= 0]
     normal, offset = a._planes
@@ -212,7 +213,8 @@ def entry_point(a: Abstraction, q: int, rng: np.random.Generator, *, near_end: b
             t = float(rng.uniform(-2 * a.delta, length + 2 * a.delta))
         x = p0 + t * u + a.delta * inward
         r = int(nb[k])
-        inside = all(float(x @ normal[s][j] - offset[s][j]) > -1e-9 for s in (q, r) for j in range(3))
+        inside = (all(float(x @ normal[r][j] - offset[r][j]) > -1e-9 for j in range(3))
+                  and all(float(x @ normal[q][j] - offset[q][j]) > a.delta for j in range(3)))
         if inside and bool(a.workspace.in_free(x[None])[0]):
             return x
     raise ValueError(f"no entry point found for triangle {q}")
