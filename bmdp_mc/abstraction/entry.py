@@ -74,8 +74,6 @@ FIRST = 1.0
 RATIO = 2.0
 #: Successors below this largest probability are merged into the unresolved successor.
 PRUNE = 1e-7
-#: Column ordering of the landing chains' sparse LU factorisations (SuperLU's ``permc_spec``).
-ORDERING = "COLAMD"
 #: Half-width, in fine spacings, of the window along a side around a lattice arm's exit point.
 WINDOW = 1.0
 
@@ -287,7 +285,7 @@ def landing_solve(
     np.add.at(rhs, (li, which.reshape(-1)), prob[li, lj])
     r, c = np.nonzero(dest < m)
     system = identity(m, format="csc") - csc_matrix((prob[r, c], (r, dest[r, c])), shape=(m, m))
-    mass = solve_many(system, rhs, permc_spec=ORDERING)
+    mass = solve_many(system, rhs)
     total = mass.sum(axis=1)
     if np.any(np.abs(total - 1.0) > 1e-9):
         raise ArithmeticError(f"a landing distribution sums to {float(total[np.argmax(np.abs(total - 1))])!r}, not 1")

@@ -1,6 +1,9 @@
 """Sparse LU solves with many right-hand sides, as the landing chains need them.
 
-SuperLU factorises; its own solve is slow for a block of right-hand sides (slower than solving the
+The systems are ``I - P`` with ``P`` the substochastic transition matrix of a chain every node of which
+leaves eventually: nonsingular M-matrices, weakly diagonally dominant by rows, for which elimination
+with diagonal pivots is stable. SuperLU factorises them with a symmetric minimum-degree ordering and
+diagonal pivots (less fill and several times faster than its default partial pivoting); its own solve is slow for a block of right-hand sides (slower than solving the
 columns one by one), so the triangular solves over the whole block run as compiled numba loops over
 the factors when numba is installed (``BMDP_MC_NO_NUMBA`` unset), else column by column through
 SuperLU. Both give the same values up to rounding; a build is bitwise reproducible on one setting.
@@ -67,9 +70,10 @@ def _compiled() -> tuple[Callable, Callable]:
     return _kernels
 
 
-def solve_many(system: csc_matrix, rhs: np.ndarray, *, permc_spec: str = "COLAMD") -> np.ndarray:
-    """``system^-1 rhs`` for a square sparse ``system`` and a dense (n, k) block ``rhs``."""
-    lu = splu(csc_matrix(system), permc_spec=permc_spec)
+def solve_many(system: csc_matrix, rhs: np.ndarray) -> np.ndarray:
+    """``system^-1 rhs`` for a sparse nonsingular M-matrix ``system`` and a dense (n, k) block ``rhs``."""
+    lu = splu(csc_matrix(system), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options={"SymmetricMode": True})
     if not numba_enabled():
         return np.column_stack([lu.solve(np.ascontiguousarray(rhs[:, c])) for c in range(rhs.shape[1])]) \
             if rhs.shape[1] else np.zeros(rhs.shape)
