@@ -377,8 +377,8 @@ def test_landing_chain_recomputes_the_build_bitwise(small):
 def test_monte_carlo_validation_at_entry_and_interior_points(small, tmp_path, capsys):
     report = validate(small, pairs=12, paths=600, seed=4)
     assert report.checks_entry > 0 and report.checks_interior > 0
-    assert report.share_inside >= 0.95 and report.max_excess < 0.1
-    assert report.mean_gap < 0.1
+    assert report.share_inside >= 0.99 and report.max_excess < 0.02
+    assert report.mean_gap < 0.05
     from bmdp_mc.cli import main
 
     path = tmp_path / "s.npz"
