@@ -17,6 +17,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import BmdpError
+from ..numerics import one_blas_thread
 from ..parallel import parallel_map
 from ..progress import progress_bar
 from ..triangulation import Triangulation, triangulate
@@ -154,8 +155,9 @@ def landing_chain(abstraction: Abstraction, q: int, action: int) -> Landing:
     dom = domain_corners(geom.corners, geom.interior, delta)
     chain = triangle_chain(dom, h=h, sigma=sigma, umax=umax, directions=int(A.options["directions"]),
                            origin=tuple(np.array(ORIGIN) * h))
-    return _landings(dom, chain, geom, [A.node_policy(q, action)], A.workspace.free, h=h, sigma=sigma, umax=umax,
-                     directions=int(A.options["directions"]), failure=A.failure, unresolved=A.unresolved)[0]
+    with one_blas_thread():
+        return _landings(dom, chain, geom, [A.node_policy(q, action)], A.workspace.free, h=h, sigma=sigma, umax=umax,
+                         directions=int(A.options["directions"]), failure=A.failure, unresolved=A.unresolved)[0]
 
 
 def _nonempty(rows: np.ndarray, fine: Landing, corners: np.ndarray, edge: int, lo: float, hi: float, delta: float) -> np.ndarray:
@@ -172,7 +174,9 @@ def _nonempty(rows: np.ndarray, fine: Landing, corners: np.ndarray, edge: int, l
 
 
 def _solve_star(args: tuple) -> tuple:
-    return _solve_triangles(*args)
+    """The task of one batch: :func:`_solve_triangles` with BLAS on one thread (:mod:`bmdp_mc.numerics`)."""
+    with one_blas_thread():
+        return _solve_triangles(*args)
 
 
 def build(
