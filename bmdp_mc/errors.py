@@ -18,6 +18,7 @@ __all__ = [
     "AbstractionFileError",
     "UsageError",
     "ResourceError",
+    "ClusterError",
 ]
 
 
@@ -76,3 +77,8 @@ class UsageError(BmdpError, ValueError):
 class ResourceError(BmdpError):
     """Work refused before it starts because it would exceed a memory, time or size budget; the message
     gives the estimate and the option that raises the budget."""
+
+
+class ClusterError(BmdpError):
+    """A Dask cluster that cannot be used: not installed, not reachable, no worker, or workers running
+    other versions than this machine; the message says which and what to do."""

@@ -5,7 +5,8 @@ the :class:`KeyboardInterrupt`, terminates the workers and re-raises, so the com
 with no worker tracebacks and no process left asleep. SIGINT is blocked while the workers start, so
 none of them can be interrupted before it has learnt to ignore it; a Ctrl-C in that moment is
 delivered to the main process right after. A worker that dies (e.g. killed for lack of memory) is a
-:class:`~bmdp_mc.errors.ResourceError`.
+:class:`~bmdp_mc.errors.ResourceError`. With a Dask ``client`` the tasks run on its cluster instead
+(:func:`bmdp_mc.cluster.dask_map`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any, TypeVar
 
 from .errors import ResourceError
 
-__all__ = ["parallel_map", "ignore_sigint", "sigint_blocked", "stop_pool"]
+__all__ = ["parallel_map", "ignore_sigint", "sigint_blocked", "sigint_shielded", "stop_pool"]
 
 T = TypeVar("T")
 
@@ -45,6 +46,19 @@ def sigint_blocked() -> Iterator[None]:
             signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
+@contextlib.contextmanager
+def sigint_shielded() -> Iterator[None]:
+    """Ignore SIGINT in the block (in the main thread; elsewhere nothing to do), so that a second
+    Ctrl-C cannot interrupt the clean-up after the first."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+
+
 def _stop(pool: ProcessPoolExecutor) -> None:
     """Cancel what has not started and end the workers now (Python 3.14 has a public method for it)."""
     terminate = getattr(pool, "terminate_workers", None)
@@ -58,9 +72,14 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 
 
 def parallel_map(fn: Callable[[Any], T], tasks: Sequence[Any], *, jobs: int,
-                 report: Callable[[int, int], None] | None = None) -> list[T]:
+                 report: Callable[[int, int], None] | None = None, client: Any = None) -> list[T]:
     """``[fn(t) for t in tasks]`` in up to ``jobs`` processes (in this process when ``jobs`` is 1 or
-    there is one task); ``report(done, total)`` after each result, in task order."""
+    there is one task); ``report(done, total)`` after each result, in task order. With ``client`` (a
+    ``distributed.Client``) the tasks run on its Dask cluster and ``jobs`` is not used."""
+    if client is not None:
+        from .cluster import dask_map
+
+        return dask_map(client, fn, tasks, report=report)
     total = len(tasks)
     if jobs <= 1 or total <= 1:
         out = []
@@ -93,10 +112,5 @@ def parallel_map(fn: Callable[[Any], T], tasks: Sequence[Any], *, jobs: int,
 
 def stop_pool(pool: ProcessPoolExecutor) -> None:
     """Cancel the pool's pending work and terminate its workers now, shielded from a second Ctrl-C."""
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
+    with sigint_shielded():
         _stop(pool)
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)

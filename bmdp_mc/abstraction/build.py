@@ -3,7 +3,7 @@ then compute the local controllers and landing intervals of fixed batches of tri
 processes, and assemble the interval MDP (:mod:`.entry` describes the construction).
 
 The batches do not depend on the number of processes, so the result is bitwise the same for any
-``jobs``.
+``jobs``, and on a Dask cluster (``client``) for any number of workers.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -187,13 +187,15 @@ def build(
     directions: int = DEFAULT_DIRECTIONS,
     jobs: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
+    client: Any = None,
 ) -> Abstraction:
     """Build the BMDP abstraction of a workspace (a :class:`Workspace` or the path of its JSON file).
 
     ``density`` is chain nodes per unit area (lattice spacing ``h = density ** -0.5``), ``triangles``
     the target triangle count (default: the workspace's), ``directions`` the number of full-speed
-    controls (8 or 16), ``jobs`` the number of processes (default: all cores). ``progress`` is a
-    callable ``(done, total)`` called after each batch of triangles (True: a bar on stderr).
+    controls (8 or 16), ``jobs`` the number of processes (default: all cores). ``client`` (a
+    ``distributed.Client``, instead of ``jobs``) runs the batches as tasks of its Dask cluster. ``progress``
+    is a callable ``(done, total)`` called after each batch of triangles (True: a bar on stderr).
     """
     started = time.perf_counter()
     ws = workspace if isinstance(workspace, Workspace) else load_workspace(workspace)
@@ -201,6 +203,8 @@ def build(
         raise AbstractionError(f"density must be a positive number, got {density!r}")
     if directions not in DIRECTION_COUNTS:
         raise AbstractionError(f"directions must be one of {DIRECTION_COUNTS}, got {directions!r}")
+    if client is not None and jobs is not None:
+        raise AbstractionError("give jobs (local processes) or client (a Dask cluster), not both")
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs < 1:
         raise AbstractionError(f"jobs must be at least 1, got {jobs}")
@@ -230,7 +234,7 @@ def build(
          unresolved, (q0 - s, np.asarray(ws.start, dtype=float)) if s <= q0 < s + BATCH else None, s)
         for s in range(0, n, BATCH)
     ]
-    outputs = parallel_map(_solve_star, tasks, jobs=jobs, report=report)
+    outputs = parallel_map(_solve_star, tasks, jobs=jobs, report=report, client=client)
     nodes = [x for out in outputs for x in out[0]]
     policies = [x for out in outputs for x in out[1]]
     intervals = [x for out in outputs for x in out[2]]

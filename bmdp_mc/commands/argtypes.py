@@ -8,7 +8,7 @@ import math
 import re
 
 __all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "fraction", "byte_size",
-           "format_bytes"]
+           "format_bytes", "scheduler_address"]
 
 
 def _int(text: str) -> int:
@@ -90,3 +90,15 @@ def format_bytes(n: float) -> str:
     while abs(n) >= 1024 and k < len(units) - 1:
         n, k = n / 1024, k + 1
     return f"{n:.0f} B" if k == 0 else (f"{n:.1f} {units[k]}" if n < 1e6 else f"{n:.2g} {units[k]}")
+
+
+_ADDRESS = re.compile(r"(?:(tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
+
+
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler's address ``[tcp://]HOST:PORT`` (also ``tls://``, ``ws://``, ``wss://``,
+    ``ucx://``; an IPv6 host in brackets), port 1..65535; returned with its scheme."""
+    m = _ADDRESS.fullmatch(text.strip())
+    if m is None or not 1 <= int(m.group(3)) <= 65535:
+        raise argparse.ArgumentTypeError(f"not a Dask scheduler address: {text!r} (expected tcp://HOST:PORT)")
+    return f"{m.group(1) or 'tcp'}://{m.group(2)}:{int(m.group(3))}"
