@@ -33,6 +33,7 @@ EXIT_PIPE = 141
 #: Sub-command modules under bmdp_mc.commands; each defines ``register(subparsers)`` which adds its
 #: parser and sets ``run=callable(args) -> int`` as default.
 COMMANDS: tuple[str, ...] = (
+    "workspace",
     "show",
     "check",
     "regress",
@@ -115,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         debug = args.debug
-        prog = f"bmdp-mc {args.command}"
+        prog = getattr(args, "prog", None) or f"bmdp-mc {args.command}"  # a command with kinds names its kind
         status = int(args.run(args) or 0)
         sys.stdout.flush()
         return status

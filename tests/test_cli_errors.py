@@ -167,6 +167,15 @@ CASES = [
     ("run-density-inf", ["run", "--workspace", "W.json", "--density", "inf"], "--density: must be a finite", False),
     ("regress-jobs-0", ["regress", "m.toml", "--jobs", "0"], "--jobs: must be at least 1", False),
     ("dfa-max-states-0", ["dfa", "F a", "--max-dfa-states", "0"], "--max-dfa-states: must be at least 1", False),
+    ("workspace-size-10", ["workspace", "warehouse", "--size", "10", "-o", "w.json"],
+     "warehouse size must be a whole number of metres from 11 to 1000, got 10", False),
+    ("workspace-too-many-picks", ["workspace", "warehouse", "--size", "12", "--picks", "40", "-o", "w.json"],
+     "room for 1 to 10 pick regions, got 40", False),
+    ("workspace-seed-neg", ["workspace", "warehouse", "--size", "12", "--seed", "-1", "-o", "w.json"],
+     "--seed: must be 0 or more", False),
+    ("workspace-output-folder-missing", ["workspace", "warehouse", "--size", "12", "-o", "no/w.json"],
+     "folder no does not exist", False),
+    ("workspace-no-kind", ["workspace"], "the following arguments are required: KIND", False),
     # resources, refused before the work starts
     ("abstract-1e9-coordinates", ["abstract", "far.json", "-o", "x.npz"], "refusing to build: the abstraction would need about", False),
     ("abstract-over-budget", ["abstract", "W.json", "-o", "x.npz", "--max-memory", "10M"], "raise the budget with --max-memory", False),
@@ -231,7 +240,8 @@ def test_bad_input_is_one_line_exit_2_nothing_touched(folder, capsys, argv, expe
     assert status == 2, err
     assert "Traceback" not in err
     assert len(err.splitlines()) == 1 and err.endswith("\n"), err
-    assert err.startswith(f"bmdp-mc {argv[0]}: error: "), err
+    command = argv[:2] if argv[:2] == ["workspace", "warehouse"] else argv[:1]  # a command with kinds
+    assert err.startswith(f"bmdp-mc {' '.join(command)}: error: "), err
     assert expected in err
     assert _snapshot(folder) == before  # inputs unchanged, no output or temporary file left
 
@@ -333,7 +343,7 @@ def test_deeply_nested_prism_expressions_parse(tmp_path):
     assert check(tmp_path / "deep.prism", CHECK).upper == check(tmp_path / "flat.prism", CHECK).upper
 
 
-@pytest.mark.parametrize("command", ["show", "check", "regress", "export", "dfa", "abstract", "validate", "plan",
+@pytest.mark.parametrize("command", ["workspace", "show", "check", "regress", "export", "dfa", "abstract", "validate", "plan",
                                      "simulate", "run"])
 def test_help_of_every_command(command, capsys):
     with pytest.raises(SystemExit) as info:
