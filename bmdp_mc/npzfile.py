@@ -1,19 +1,27 @@
 """Reading bmdp_mc's own ``.npz`` files (abstractions, policies) safely: never unpickling, and checking
-the ``format`` member that names the file kind and its version."""
+the ``format`` member that names the file kind and its version; writing them with the members that
+compress deflated and the others stored (:func:`write_members`)."""
 
 from __future__ import annotations
 
 import json
 import math
 import zipfile
+import zlib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
+__all__ = ["read_members", "write_members", "typed_meta", "archive_format", "check_member_sizes", "MemberSizeError",
+           "MAX_RATIO", "SAMPLE_BYTES"]
 
-
-__all__ = ["read_members", "typed_meta", "archive_format", "check_member_sizes", "MemberSizeError"]
+#: Bytes of a member compressed on trial to decide whether it is stored deflated.
+SAMPLE_BYTES = 1 << 20
+#: Most bytes deflate can give per compressed byte (its limit is about 1032); a member claiming more
+#: is damaged or hostile.
+MAX_RATIO = 1100
 
 
 def archive_format(path: str | Path) -> str | None:
@@ -31,7 +39,6 @@ def archive_format(path: str | Path) -> str | None:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError):
         return None
     return str(found) if found.dtype.kind == "U" and found.shape == () else None
-__all__ = ["read_members", "typed_meta", "archive_format", "check_member_sizes", "MemberSizeError"]
 
 
 class MemberSizeError(ValueError):
@@ -43,7 +50,8 @@ def check_member_sizes(path: str | Path) -> None:
     the bytes the member really has, and that no member claims more bytes than the archive file holds
     (both stored and compressed members); raises :class:`MemberSizeError` naming the member.
 
-    This keeps a damaged or hostile header (e.g. a shape of 10**12 doubles) from asking for terabytes.
+    This keeps a damaged or hostile header (e.g. a shape of 10**12 doubles) from asking for terabytes;
+    a compressed member must also not claim more than :data:`MAX_RATIO` bytes per compressed byte.
     """
     size = Path(path).stat().st_size
     with zipfile.ZipFile(path) as archive:
@@ -51,6 +59,9 @@ def check_member_sizes(path: str | Path) -> None:
             stored = info.compress_type == zipfile.ZIP_STORED
             if info.compress_size > size or (stored and info.file_size != info.compress_size):
                 raise MemberSizeError(f"member {info.filename!r} claims {info.file_size} bytes, more than the archive holds")
+            if not stored and info.file_size > MAX_RATIO * info.compress_size + 4096:
+                raise MemberSizeError(f"member {info.filename!r} claims {info.file_size} bytes from {info.compress_size} "
+                                      "compressed bytes, more than deflate can give")
             if not info.filename.endswith(".npy"):
                 continue
             with archive.open(info) as f:
@@ -95,6 +106,22 @@ def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception
     if str(found) != fmt:
         raise error(f"{path}: format {str(found)!r}, this version reads {fmt!r}")
     return members
+
+
+def write_members(f: BinaryIO, members: Mapping[str, np.ndarray]) -> None:
+    """Write ``members`` as an ``.npz`` archive (``np.load`` reads it) to the open binary file ``f``:
+    each member deflated when its first :data:`SAMPLE_BYTES` shrink by at least 10 % (level 1 on
+    trial), else stored, so incompressible data (such as full-precision floats) is read back at disk
+    speed. Members carry a fixed date, so equal contents give equal bytes."""
+    with zipfile.ZipFile(f, "w", allowZip64=True) as archive:
+        for name, value in members.items():
+            array = np.asanyarray(value)
+            sample = np.ascontiguousarray(array).reshape(-1)[: max(1, SAMPLE_BYTES // max(array.itemsize, 1))].tobytes()
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            small = len(zlib.compress(sample, 1)) < 0.9 * len(sample)
+            info.compress_type = zipfile.ZIP_DEFLATED if small else zipfile.ZIP_STORED
+            with archive.open(info, "w", force_zip64=True) as out:
+                np.lib.format.write_array(out, array, allow_pickle=False)
 
 
 def typed_meta(members: dict[str, np.ndarray], dtypes: dict[str, Any]) -> dict[str, Any]:

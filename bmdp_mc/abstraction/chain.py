@@ -37,7 +37,8 @@ import numpy as np
 
 __all__ = [
     "LATTICE_VECTORS", "DIRECTION_COUNTS", "TriangleChain", "triangle_chain", "direction_vectors", "bernoulli",
-    "lattice_region", "lattice_subset", "fitted_rates", "lattice_frame", "direction_table", "to_lattice", "node_table", "nearest_in_table",
+    "lattice_region", "lattice_subset", "fitted_rates", "lattice_frame", "direction_table", "to_lattice", "from_lattice",
+    "node_table", "nearest_in_table",
 ]
 
 #: Lattice vectors sorted by angle: axis, diagonal and knight moves (integer lattice units).
@@ -208,6 +209,16 @@ def to_lattice(points: np.ndarray, *, h: float, origin: np.ndarray | tuple[float
     return (np.asarray(points, dtype=float).reshape(-1, 2) - np.asarray(origin, dtype=float)) @ lattice_frame(angle) / h
 
 
+def from_lattice(ij: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0) -> np.ndarray:
+    """(m, 2) world coordinates of the (m, 2) integer lattice points ``ij``: ``origin + R(angle) (i, j) h``,
+    computed exactly as the chain computes its nodes (so that nodes stored as lattice indices come back
+    bitwise)."""
+    scaled = np.asarray(ij).reshape(-1, 2) * h
+    if angle == 0.0:  # the identity rotation changes no bit (x * 1 + y * 0 is x; x is never -0.0): skip it
+        return np.asarray(origin, dtype=float) + scaled
+    return np.asarray(origin, dtype=float) + scaled @ lattice_frame(angle).T
+
+
 def node_table(
     nodes: np.ndarray, corners: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -262,7 +273,7 @@ def triangle_chain(
     length = h * np.hypot(*LATTICE_VECTORS[table[:, 0]].T)  # (K,)
     rates = fitted_rates(frac[:, column] * length[None, :, None], sigma, umax)
     total = rates.sum(axis=-1)
-    world = np.asarray(origin, dtype=float) + (nodes_ij * h) @ rot.T
+    world = from_lattice(nodes_ij, h=h, origin=origin, angle=angle)
     arms = (LATTICE_VECTORS[table] * h) @ rot.T  # (K, 4, 2)
     return TriangleChain(
         nodes=np.ascontiguousarray(world, dtype=float).reshape(-1, 2),

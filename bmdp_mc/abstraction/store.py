@@ -1,10 +1,16 @@
-"""The abstraction file: one ``.npz`` archive of plain arrays, read with ``allow_pickle=False``.
+"""The abstraction file: one compressed ``.npz`` archive of plain arrays, read with ``allow_pickle=False``.
 
 Members: ``format`` (the string :data:`FORMAT`), ``meta`` (UTF-8 JSON as uint8: the workspace in its
 JSON form, build options and seconds, IMDP action names, label names and initial state), the IMDP
-arrays (``imdp_*``), the triangulation (``tri_*``) and the chain data (``chain_*``). Loading never
-executes code from the file; a file of another format version, or missing or inconsistent members,
-raises :class:`~bmdp_mc.errors.AbstractionFileError`.
+arrays (``imdp_*``), the triangulation (``tri_*``), the entry states (``state_*``) and the
+controllers (``chain_*``): per controller the direction index (int8) of every coarse chain node, the
+nodes themselves as integer lattice indices (``chain_lattice``: the first node's index and then each
+node's step from the one before, which compresses to almost nothing; nodes are the lattice points
+``origin + h (i, j)`` of the build options, recomputed bitwise on loading). Members that compress
+are deflated, the others (the interval bounds: full-precision floats) stored
+(:func:`~bmdp_mc.npzfile.write_members`). Loading never executes code from the file; a file of
+another format version, or missing or inconsistent members, raises
+:class:`~bmdp_mc.errors.AbstractionFileError`.
 """
 
 from __future__ import annotations
@@ -17,17 +23,21 @@ import numpy as np
 from ..atomic import atomic_path
 from ..errors import AbstractionFileError, BmdpError
 from ..imdp import IMDP
-from ..npzfile import read_members, typed_meta
+from ..npzfile import read_members, typed_meta, write_members
 from ..triangulation import Triangulation
 from ..workspace import Workspace
+from .chain import from_lattice, to_lattice
 from .model import Abstraction, EntryStates
 
 __all__ = ["FORMAT", "save", "load"]
 
-#: Format identifier and version written into every file.
-FORMAT = "bmdp_mc-abstraction/2"
-#: Older format versions, refused with the command that rebuilds them.
-OLD_FORMATS = ("bmdp_mc-abstraction/1",)
+#: Format identifier and version written into every file: 3 compressed, nodes as lattice indices.
+FORMAT = "bmdp_mc-abstraction/3"
+#: Older format versions, refused with what they are and the command that rebuilds them.
+OLD_FORMATS = {
+    "bmdp_mc-abstraction/1": "made by an older construction (intervals over triangles, not entry states)",
+    "bmdp_mc-abstraction/2": "in the older uncompressed layout (chain nodes as coordinates)",
+}
 
 _ARRAYS = {
     "imdp_choice_offsets": np.int64,
@@ -42,7 +52,7 @@ _ARRAYS = {
     "tri_neighbors": np.int64,
     "tri_region": np.int64,
     "chain_node_offsets": np.int64,
-    "chain_nodes": np.float64,
+    "chain_lattice": np.int64,
     "chain_choice_edge": np.int64,
     "chain_choice_node_offsets": np.int64,
     "chain_policy": np.int8,
@@ -55,7 +65,7 @@ _ARRAYS = {
 
 
 def save(abstraction: Abstraction, path: str | Path) -> None:
-    """Write ``abstraction`` to ``path`` (one uncompressed ``.npz`` file, written as given, atomically)."""
+    """Write ``abstraction`` to ``path`` (one ``.npz`` file, compressed where that helps, atomically)."""
     a, m, t = abstraction, abstraction.imdp, abstraction.triangulation
     label_names = list(m.labels)
     meta = {
@@ -81,7 +91,7 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
         "tri_neighbors": t.neighbors,
         "tri_region": t.region,
         "chain_node_offsets": a.node_offsets,
-        "chain_nodes": a.nodes,
+        "chain_lattice": _lattice_steps(a.nodes, a.frame),
         "chain_choice_edge": a.choice_edge,
         "chain_choice_node_offsets": a.choice_node_offsets,
         "chain_policy": a.policy,
@@ -92,12 +102,11 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
         "state_first": a.states.first,
     }
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez(
-            f,
-            format=np.array(FORMAT),
-            meta=np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
+        write_members(f, {
+            "format": np.array(FORMAT),
+            "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
             **arrays,
-        )
+        })
 
 
 def load(path: str | Path) -> Abstraction:
@@ -105,16 +114,31 @@ def load(path: str | Path) -> Abstraction:
     try:
         members = read_members(path, fmt=FORMAT, kind="an abstraction file", error=AbstractionFileError)
     except AbstractionFileError as exc:
-        if any(repr(old) in str(exc) for old in OLD_FORMATS):
-            raise AbstractionFileError(
-                f"{path}: made by an older construction (intervals over triangles, not entry states); "
-                "rebuild it with: bmdp-mc abstract WORKSPACE -o FILE"
-            ) from None
+        for old, what in OLD_FORMATS.items():
+            if repr(old) in str(exc):
+                raise AbstractionFileError(f"{path}: {what}; rebuild it with: bmdp-mc abstract WORKSPACE -o FILE") from None
         raise
     try:
         return _decode(members)
     except (KeyError, ValueError, TypeError, IndexError, BmdpError) as exc:
         raise AbstractionFileError(f"{path}: corrupt abstraction file ({exc})") from None
+
+
+def _lattice_steps(nodes: np.ndarray, frame: dict) -> np.ndarray:
+    """(N, 2) int64: the lattice index of the first node, then each node's index minus the previous one's."""
+    ij = np.rint(to_lattice(nodes, **frame)).astype(np.int64)
+    if not np.array_equal(from_lattice(ij, **frame), nodes):
+        raise BmdpError("chain nodes off the lattice of the build options: the file would not give them back")
+    return np.diff(ij, axis=0, prepend=np.zeros((1, 2), dtype=np.int64))
+
+
+def _nodes(steps: np.ndarray, meta: dict) -> np.ndarray:
+    """The (N, 2) world coordinates of the nodes stored by :func:`_lattice_steps`."""
+    if steps.ndim != 2 or steps.shape[1] != 2:
+        raise ValueError("inconsistent chain lattice")
+    options = meta["options"]
+    return from_lattice(np.cumsum(steps, axis=0), h=float(options["h"]),
+                        origin=np.asarray(options["origin"], dtype=float))
 
 
 def _decode(members: dict[str, np.ndarray]) -> Abstraction:
@@ -144,7 +168,7 @@ def _decode(members: dict[str, np.ndarray]) -> Abstraction:
     n = tri.num_triangles
     node_offsets = members["chain_node_offsets"]
     choice_node_offsets = members["chain_choice_node_offsets"]
-    nodes, policy = members["chain_nodes"], members["chain_policy"]
+    nodes, policy = _nodes(members["chain_lattice"], meta), members["chain_policy"]
     states = EntryStates(
         triangle=members["state_triangle"], edge=members["state_edge"], segment=members["state_segment"],
         span=members["state_span"], first=members["state_first"],
