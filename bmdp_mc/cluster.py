@@ -15,6 +15,7 @@ import contextlib
 import hashlib
 import platform
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -127,7 +128,7 @@ def dask_map(client: Any, fn: Callable[[Any], T], tasks: Sequence[Any], *,
              report: Callable[[int, int], None] | None = None) -> list[T]:
     """``[fn(t) for t in tasks]`` as Dask tasks of ``client``'s cluster; ``report(done, total)`` after
     each result (in the order they finish). A task's own exception is raised as it is; a task whose
-    workers kept dying is a :class:`ResourceError`."""
+    workers kept dying is a :class:`ResourceError`, a task the cluster cancelled a :class:`ClusterError`."""
     distributed = _distributed()
     from distributed.scheduler import KilledWorker
 
@@ -162,9 +163,13 @@ def dask_map(client: Any, fn: Callable[[Any], T], tasks: Sequence[Any], *,
     except KilledWorker:
         _cancel(client, running)
         raise ResourceError(
-            "Dask workers died running a batch of triangles (killed by the system, most often for lack of "
-            "memory); give the workers more memory or use a smaller problem"
+            "Dask workers died running a task (killed by the system, most often for lack of memory); "
+            "give the workers more memory or use a smaller problem"
         ) from None
+    except CancelledError as exc:  # by the cluster: e.g. the scheduler went away
+        _cancel(client, running)
+        raise ClusterError(f"the Dask cluster cancelled a task ({' '.join(str(exc).split())}); "
+                           "is its scheduler still running?") from None
     except BaseException:
         _cancel(client, running)
         raise

@@ -95,6 +95,20 @@ def _times_ten(x: int) -> int:
     return 10 * x
 
 
+def test_tasks_the_cluster_cancels_are_a_cluster_error(local_client):
+    import threading
+
+    from bmdp_mc.cluster import dask_map
+
+    def cancel_everything():
+        time.sleep(1.0)
+        local_client.cancel([distributed.Future(k, local_client) for k in list(local_client.futures)], reason="gone")
+
+    threading.Thread(target=cancel_everything, daemon=True).start()
+    with pytest.raises(ClusterError, match="the Dask cluster cancelled a task .*reason: gone"):
+        dask_map(local_client, lambda x: time.sleep(0.5) or x, list(range(20)))
+
+
 def test_a_worker_that_dies_is_a_resource_error():
     from bmdp_mc.cluster import dask_map
 
