@@ -17,7 +17,8 @@ The policy file (``Plan.save`` / :func:`load_policy`) is an ``.npz`` archive of 
 with ``allow_pickle=False``: the format string :data:`POLICY_FORMAT`, a JSON ``meta`` member (spec,
 region names, abstraction digest, start, initial product state, timings, value ranges) and per
 product state its (triangle, DFA state), the chosen local choice of both policies (-1 at absorbing
-states) and their lower/upper values, plus the DFA's successor table over the letters.
+states) and their lower/upper values, plus the DFA's successor table over the letters. Members that
+compress are deflated (:func:`~bmdp_mc.npzfile.write_members`; ``np.load`` reads either way).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from .abstraction.start import start_model
 from .errors import BmdpError, PropertyError
 from .imdp import IMDP
 from .ltl import to_dfa
-from .npzfile import read_members, typed_meta
+from .npzfile import read_members, typed_meta, write_members
 from .product import Product, build_product
 from .solvers.ivi import solve_reachability
 
@@ -151,12 +152,11 @@ class HybridPolicy:
         for w, r in self.policies.items():
             arrays.update({f"{w}_choice": r.choice, f"{w}_lower": r.lower, f"{w}_upper": r.upper})
         with open(path, "wb") as f:
-            np.savez(
-                f,
-                format=np.array(POLICY_FORMAT),
-                meta=np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
+            write_members(f, {
+                "format": np.array(POLICY_FORMAT),
+                "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
                 **arrays,
-            )
+            })
 
 
 @dataclass(frozen=True, eq=False)

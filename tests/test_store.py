@@ -84,3 +84,18 @@ def test_lattice_points_without_rotation_are_the_rotated_formula_bitwise():
     for h, origin in ((1 / np.sqrt(750), (0.0116, 0.0211)), (0.05, (-3.25, 1e-9))):
         formula = np.asarray(origin) + (ij * h) @ lattice_frame(0.0).T
         assert np.array_equal(from_lattice(ij, h=h, origin=origin), formula)
+
+
+def test_policy_files_deflate_their_integer_members_and_load_back(small, tmp_path):
+    from bmdp_mc.planning import load_policy, plan
+
+    result = plan(small, "F goal")
+    path = tmp_path / "p.npz"
+    result.save(path)
+    with zipfile.ZipFile(path) as z:
+        kinds = {i.filename: i.compress_type for i in z.infolist()}
+    assert kinds["pessimistic_choice.npy"] == kinds["model_state.npy"] == zipfile.ZIP_DEFLATED
+    back = load_policy(path, small)
+    for which in ("pessimistic", "optimistic"):
+        for k in ("choice", "lower", "upper"):
+            assert np.array_equal(getattr(back.policy(which), k), getattr(result.hybrid.policy(which), k))
