@@ -209,7 +209,10 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
     took: dict[str, float] = {}
     rows = []
     for index, (name, spec) in enumerate(specs.items()):
-        plans = [plan(abstraction, spec, kernels=PLAN_KERNELS) for _ in range(PLAN_REPEATS)]
+        t0 = time.perf_counter()
+        with activity(f"{name} plan ({PLAN_REPEATS} times)", expected=took.get("plan")):
+            plans = [plan(abstraction, spec, kernels=PLAN_KERNELS) for _ in range(PLAN_REPEATS)]
+        took["plan"] = time.perf_counter() - t0
         result = plans[-1]
         policy_seconds = float(np.median([p.policy_seconds for p in plans]))
         with atomic_path(context.out / f"{name}_policy.npz") as tmp:

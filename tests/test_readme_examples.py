@@ -58,6 +58,8 @@ CHEAP: dict[str, tuple[int, str | None]] = {
     "bmdp-mc dfa '!(F a)'": (2, "bmdp-mc dfa: error: not syntactically co-safe: G (negated F) at column 3"),
     "bmdp-mc show bad.json": (2, "README"),  # stderr exactly as README shows it
     "bmdp-mc regress models/regress/core.toml": (0, "passed, 0 failed"),
+    "bmdp-mc workspace warehouse --size 50 --seed 1 -o warehouse_50.json":
+        (0, "warehouse_50.json: warehouse_50_seed1, 50 x 50 m, 45 shelves"),
 }
 
 #: README shows this example's result, but `check` refuses the formula as ambiguous between bmdp_mc's

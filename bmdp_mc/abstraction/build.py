@@ -208,7 +208,7 @@ def build(
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs < 1:
         raise AbstractionError(f"jobs must be at least 1, got {jobs}")
-    report = progress_bar("abstract") if progress is True else (progress or None)
+    report = progress_bar("abstract", unit=f"tasks of {BATCH} triangles") if progress is True else (progress or None)
     for name in (FAILURE_LABEL, UNRESOLVED_LABEL):
         if name in ws.regions:
             raise AbstractionError(f"region name {name!r} is reserved; rename the region")
