@@ -282,7 +282,7 @@ def test_interrupt_prints_one_line_and_exits_130(folder, capsys, monkeypatch):
     from bmdp_mc.commands import dfa
 
     def interrupted(args):
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)  # to this thread: delivered before the next line
         raise AssertionError("not reached")
 
     monkeypatch.setattr(dfa, "run", interrupted)
