@@ -114,7 +114,7 @@ def test_warehouse_product_in_storm(tmp_path, warehouse, fmt):
     assert (both.lower, both.upper) == (native.lower, native.upper)  # same model, same numbers
 
     raised = tmp_path / f"raised.{fmt}"
-    assert main(["export", str(warehouse), "-f", fmt, "-o", str(raised), "--spec", PHI_G, "--epsilon", "1e-6"]) == 0
+    assert main(["export", str(warehouse), "-f", fmt, "-o", str(raised), "--spec", PHI_G, "--epsilon", "1e-7"]) == 0
     storm = _storm_values(raised, fmt)
     on_file = bmdp_mc.check(raised, prop)
     assert storm == pytest.approx((on_file.lower, on_file.upper), abs=1e-6)
