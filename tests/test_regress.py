@@ -375,12 +375,12 @@ def test_workspace_abstraction_file_and_jobs(tmp_path, capsys):
     from bmdp_mc import abstraction
 
     workspace = ROOT / "models" / "workspaces" / "corridor.json"
-    abstraction.build(workspace, density=20, triangles=40, jobs=1).save(tmp_path / "corridor.npz")
+    abstraction.build(workspace, density=40, triangles=40, jobs=1).save(tmp_path / "corridor.npz")
     text = PASSING + "".join(
         f'\n[[case]]\nname = "{name}"\n{source}\nspec = "F goal"\nengines = ["native"]\n'
         for name, source in [
-            ("built", f'workspace = "{workspace}"\ndensity = 20\ntriangles = 40'),
-            ("built-again", f'workspace = "{workspace}"\ndensity = 20\ntriangles = 40'),
+            ("built", f'workspace = "{workspace}"\ndensity = 40\ntriangles = 40'),
+            ("built-again", f'workspace = "{workspace}"\ndensity = 40\ntriangles = 40'),
             ("from-file", 'abstraction = "corridor.npz"'),
         ]
     ) + f'\n[[case]]\nname = "slow"\nmodel = "{DATA / "slow_mixing.prism"}"\nproperty = \'Pmax=? [F "goal"]\'\n'

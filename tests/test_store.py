@@ -21,8 +21,10 @@ def test_members_are_compressed_and_the_nodes_are_lattice_steps(small, tmp_path)
     small.save(path)
     with zipfile.ZipFile(path) as z:
         kinds = {i.filename: i.compress_type for i in z.infolist()}
-    # full-precision bounds do not compress: stored, read at disk speed; everything else deflated
-    assert {k for k, v in kinds.items() if v == zipfile.ZIP_STORED} == {"imdp_lower.npy", "imdp_upper.npy"}
+    # full-precision bounds do not compress: stored, read at disk speed (the lower bounds, with many
+    # zeros, may deflate); everything else deflated
+    stored = {k for k, v in kinds.items() if v == zipfile.ZIP_STORED}
+    assert "imdp_upper.npy" in stored and stored <= {"imdp_lower.npy", "imdp_upper.npy"}
     with np.load(path) as data:
         assert str(data["format"]) == FORMAT == "bmdp_mc-abstraction/4"
         assert "chain_nodes" not in data.files
