@@ -31,34 +31,32 @@ def numba_enabled() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
+def _eliminate(indptr, indices, data, b, j):  # pragma: no cover - compiled
+    """``b[i] -= F[i, j] b[j]`` for the off-diagonal entries of column ``j`` of the CSC factor ``F``."""
+    for p in range(indptr[j], indptr[j + 1]):
+        i = indices[p]
+        if i != j:
+            v = data[p]
+            for c in range(b.shape[1]):
+                b[i, c] -= v * b[j, c]
+
+
 def _lower_unit(indptr, indices, data, b):  # pragma: no cover - compiled
     """``b <- L^-1 b`` in place for the unit lower triangular CSC factor ``L``."""
-    n, k = b.shape
-    for j in range(n):
-        for p in range(indptr[j], indptr[j + 1]):
-            i = indices[p]
-            if i != j:
-                v = data[p]
-                for c in range(k):
-                    b[i, c] -= v * b[j, c]
+    for j in range(b.shape[0]):
+        _eliminate(indptr, indices, data, b, j)
 
 
 def _upper(indptr, indices, data, b):  # pragma: no cover - compiled
     """``b <- U^-1 b`` in place for the upper triangular CSC factor ``U``."""
-    n, k = b.shape
-    for j in range(n - 1, -1, -1):
+    for j in range(b.shape[0] - 1, -1, -1):
         d = 1.0
         for p in range(indptr[j], indptr[j + 1]):
             if indices[p] == j:
                 d = data[p]
-        for c in range(k):
+        for c in range(b.shape[1]):
             b[j, c] /= d
-        for p in range(indptr[j], indptr[j + 1]):
-            i = indices[p]
-            if i != j:
-                v = data[p]
-                for c in range(k):
-                    b[i, c] -= v * b[j, c]
+        _eliminate(indptr, indices, data, b, j)
 
 
 def _compiled() -> tuple[Callable, Callable]:
@@ -66,7 +64,10 @@ def _compiled() -> tuple[Callable, Callable]:
     if _kernels is None:
         import numba
 
-        _kernels = (numba.njit(cache=True, nogil=True)(_lower_unit), numba.njit(cache=True, nogil=True)(_upper))
+        g = globals()
+        for name in ("_eliminate", "_lower_unit", "_upper"):  # the callee first: numba resolves it by name
+            g[name] = numba.njit(cache=True, nogil=True)(g[name])
+        _kernels = (g["_lower_unit"], g["_upper"])
     return _kernels
 
 
