@@ -1,16 +1,17 @@
 """Native interval value iteration vs Storm's robust value iteration on random IMDPs.
 
-    python benchmarks/bench_ivi.py [--sizes 1000 10000 100000] [--tolerance 1e-6] [--repeat 1]
+    python benchmarks/bench_ivi.py [--sizes 1000 10000 100000] [--precision 1e-6] [--absolute] [--repeat 1]
 
 Each model: ``random_imdp(n, choices=5, successors=2, exits=0.3)``, i.e. ~5 choices per state and ~4
 successors per choice (two random states, one goal and one trap state), no state of value 0 or 1, so
-both solvers iterate. Both solve ``Pmax=? [F "goal"]`` with the same absolute stopping threshold
-(Storm: value iteration, ``relative_termination_criterion = False``, ``precision = tolerance``) in the
-same run, ROBUST (native ``nature="min"``) and COOPERATIVE (``nature="max"``). Storm's model is built in
+both solvers iterate. Both solve ``Pmax=? [F "goal"]`` at the same precision, relative by default
+(Storm: value iteration with ``precision`` and ``relative_termination_criterion``, a stopping threshold
+on the change of one sweep; native: interval iteration, whose values are certified within the
+precision), in the same run, ROBUST (native ``nature="min"``) and COOPERATIVE (``nature="max"``). Storm's model is built in
 memory (``SparseMatrixBuilder[Interval]``); its build time is reported separately from its solve time.
 Native times include the qualitative precomputation and policy extraction; both sides are warmed up
 first (numba's compiled-kernel cache, Storm's first call). Prints a markdown table; the error columns are
-each solver's largest distance to a reference value proven within 1e-10 (native ``max_error=1e-10``).
+each solver's largest relative distance to a reference value certified within 1e-10 relative.
 """
 
 from __future__ import annotations
@@ -48,14 +49,14 @@ def storm_model(model, labels):
     return stormpy.models.SparseMdp[stormpy.Interval](components)
 
 
-def storm_solve(smodel, formula: str, mode: str, tolerance: float):
+def storm_solve(smodel, formula: str, mode: str, tolerance: float, relative: bool = True):
     import stormpy
 
     env = stormpy.Environment()
     mm = env.solver().min_max()
     mm.method = type(mm.method).VALUE_ITERATION
     mm.precision = stormpy.Rational(tolerance)
-    mm.relative_termination_criterion = False
+    mm.relative_termination_criterion = relative
     prop = stormpy.parse_properties(formula)[0]
     resolution = getattr(stormpy.UncertaintyResolutionMode, mode)
     t0 = time.perf_counter()
@@ -64,10 +65,21 @@ def storm_solve(smodel, formula: str, mode: str, tolerance: float):
     return np.asarray(result.get_value_vector()), seconds
 
 
+def relative_error(values: np.ndarray, ref: np.ndarray) -> float:
+    """Largest ``|values - ref| / ref`` (inf where ``ref`` is 0 and ``values`` is not)."""
+    diff = np.abs(values - ref)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(diff == 0, 0.0, diff / ref)
+    return float(np.max(rel))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 100000])
-    ap.add_argument("--tolerance", type=float, default=1e-6)
+    ap.add_argument("--precision", type=float, default=1e-6)
+    ap.add_argument("--absolute", action="store_true", help="absolute precision (default: relative)")
+    ap.add_argument("--kernels", default="numba", choices=("auto", "numba", "numpy"),
+                    help="native kernels (default numba: loaded once, as for repeated solves in one process)")
     ap.add_argument("--repeat", type=int, default=1, help="take the best of this many solves per side")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -79,16 +91,18 @@ def main(argv=None) -> int:
     if _kernels.enabled():
         _kernels.compiled()  # load them now: from here on they serve every size
     for nature in ("min", "max"):
-        solve_reachability(warm, warm.labels["goal"], nature=nature)
-    storm_solve(storm_model(warm, warm.labels), 'Pmax=? [F "goal"]', "ROBUST", args.tolerance)
+        solve_reachability(warm, warm.labels["goal"], nature=nature, kernels="numba")
+    relative = not args.absolute
+    storm_solve(storm_model(warm, warm.labels), 'Pmax=? [F "goal"]', "ROBUST", args.precision, relative)
 
-    kernels = "numba-compiled" if _kernels.enabled() else "numpy only (numba not installed or disabled)"
-    print(f"native kernels: {kernels}; tolerance {args.tolerance:g} (absolute)\n")
+    kernels = args.kernels if _kernels.enabled() else "numpy only (numba not installed or disabled)"
+    kind = "relative" if relative else "absolute"
+    print(f"native kernels: {kernels}; precision {args.precision:g} ({kind})\n")
     rows = []
     header = ("| states | choices | transitions | mode | Storm build s | Storm solve s | native s | native it "
-              "| native/Storm | Storm error | native error |")
+              "| native/Storm | Storm rel. error | native rel. error | native certified |")
     print(header)
-    print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in args.sizes:
         model = random_imdp(n, choices=5, successors=2, exits=0.3, seed=args.seed)
         goal = model.labels["goal"]
@@ -98,16 +112,16 @@ def main(argv=None) -> int:
         for mode, nature in (("ROBUST", "min"), ("COOPERATIVE", "max")):
             storm_s, native_s = np.inf, np.inf
             for _ in range(args.repeat):
-                sv, s_sec = storm_solve(smodel, 'Pmax=? [F "goal"]', mode, args.tolerance)
-                sol = solve_reachability(model, goal, nature=nature, tolerance=args.tolerance)
+                sv, s_sec = storm_solve(smodel, 'Pmax=? [F "goal"]', mode, args.precision, relative)
+                sol = solve_reachability(model, goal, nature=nature, precision=args.precision, relative=relative,
+                                         kernels=args.kernels)
                 storm_s, native_s = min(storm_s, s_sec), min(native_s, sol.seconds)
-            # errors against a reference proven within 1e-10 (not timed)
-            ref = solve_reachability(model, goal, nature=nature, tolerance=1e-12, max_error=1e-10).values
-            storm_err = float(np.max(np.abs(sv - ref)))
-            native_err = float(np.max(np.abs(sol.values - ref)))
+            # relative errors against a reference certified within 1e-10 relative (not timed)
+            ref = solve_reachability(model, goal, nature=nature, precision=1e-10).values
+            storm_err, native_err = relative_error(sv, ref), relative_error(sol.values, ref)
             line = (f"| {n:,} | {model.num_choices:,} | {model.num_transitions:,} | {mode} | {build:.2f} | "
                     f"{storm_s:.3f} | {native_s:.3f} | {sol.iterations} | {native_s / storm_s:.2f} | "
-                    f"{storm_err:.1e} | {native_err:.1e} |")
+                    f"{storm_err:.1e} | {native_err:.1e} | {'yes' if sol.converged else 'no'} |")
             rows.append(line)
             print(line, flush=True)
     return 0

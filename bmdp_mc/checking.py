@@ -37,7 +37,7 @@ from .io.explicit import read_explicit
 from .io.stormpy_models import read_drn, read_prism, read_prism_with_constants, read_umb
 from .properties import Property, parse_property
 from .props_file import PropsFile, read_props_file
-from .state_formula import StateFormula, tokenize
+from .state_formula import StateFormula, prism_formulas, tokenize
 from .textfile import read_text
 
 if TYPE_CHECKING:
@@ -47,7 +47,8 @@ __all__ = ["ENGINES", "AGREEMENT", "FORMATS", "Result", "check", "check_model", 
 
 #: Engines of :func:`check`.
 ENGINES = ("native", "storm", "both")
-#: Largest ``max_abs_diff`` between native and Storm values that counts as agreement.
+#: Smallest tolerance of the native-vs-Storm comparison: the largest difference relative to the value
+#: (absolute with ``relative=False``) that counts as agreement is ``max(AGREEMENT, 2 * precision)``.
 AGREEMENT = 1e-6
 #: File extension -> reader of every format :func:`load_model` knows.
 FORMATS: dict[str, Callable[[str | os.PathLike], IMDP]] = {
@@ -77,15 +78,25 @@ class Result:
     initial : its initial state.
     seconds : wall-clock times: ``load``, ``solve`` (native), ``storm`` (build and solve), ``total``, and
         ``solve_compared`` when ``both`` solved a bounded query natively for the comparison.
-    converged : whether native value iteration met its stopping rule (``None`` for Storm alone).
+    converged : whether the native solver's certified bracket met the precision (``None`` for Storm alone).
+    error_bound : the certified bound on ``|reported - exact|`` of ``lower`` and ``upper`` (the larger of the two;
+        0 where they are decided exactly; ``None`` for Storm alone, whose value iteration certifies nothing).
+    precision, relative : the precision asked for: ``error_bound <= precision * value`` when ``relative``
+        (the default, 1e-6), else ``error_bound <= precision``, whenever ``converged``.
     storm_lower, storm_upper : (``both``) Storm's values at the initial state for the compared query.
     max_abs_diff : (``both``) largest native-vs-Storm difference over all states and both resolutions.
+    max_rel_diff : (``both``) the same relative to the larger of the two values (0 where both are equal).
+    agreement : (``both``) the tolerance of the comparison, relative (or absolute with ``relative=False``).
     comparison : (``both``) ``"unbounded"`` or ``"bounded k=<steps>"``, the query compared with Storm.
     model : the interval MDP that was solved.
     value : the one number the query asks for, when it determines nature's resolution (see the module
         docstring) or ``lower == upper``, else ``None``.
     product : (LTL queries) the product of the model with the formula's DFA, which is ``model``; its
         ``policy_table`` maps the policies back to ``(model state, DFA state) -> action``. ``None`` otherwise.
+    satisfied : (bound queries ``P>=p [...]``) whether the bound holds at the initial state.
+    satisfying : (bound queries) (n,) bool mask of the states where it holds.
+    certain : (bound queries) the initial state's value is farther from ``p`` than its certified error (so
+        ``satisfied`` cannot be an artefact of the precision); ``False`` also for Storm alone.
     """
 
     property: Property
@@ -102,13 +113,21 @@ class Result:
     initial: int
     seconds: dict[str, float] = field(default_factory=dict)
     converged: bool | None = None
+    error_bound: float | None = None
+    precision: float = 1e-6
+    relative: bool = True
     storm_lower: float | None = None
     storm_upper: float | None = None
     max_abs_diff: float | None = None
+    max_rel_diff: float | None = None
+    agreement: float | None = None
     comparison: str | None = None
     model: IMDP | None = field(default=None, repr=False)
     product: Product | None = field(default=None, repr=False)
     value: float | None = None
+    satisfied: bool | None = None
+    satisfying: np.ndarray | None = field(default=None, repr=False)
+    certain: bool | None = None
 
     @property
     def name(self) -> str | None:
@@ -117,8 +136,13 @@ class Result:
 
     @property
     def agrees(self) -> bool | None:
-        """Whether the Storm cross-check agreed within :data:`AGREEMENT` (``None`` without one)."""
-        return None if self.max_abs_diff is None else bool(self.max_abs_diff <= AGREEMENT)
+        """Whether the Storm cross-check agreed within :attr:`agreement`, relative to the values (absolute
+        with ``relative=False``); ``None`` without a cross-check."""
+        if self.max_abs_diff is None:
+            return None
+        tolerance = self.agreement if self.agreement is not None else AGREEMENT
+        diff = self.max_rel_diff if self.relative and self.max_rel_diff is not None else self.max_abs_diff
+        return bool(diff <= tolerance)
 
     def to_json(self) -> dict:
         """The scalar fields as a JSON-ready dict (no per-state arrays)."""
@@ -132,6 +156,9 @@ class Result:
             "transitions": self.transitions,
             "initial": self.initial,
             "converged": self.converged,
+            "error_bound": self.error_bound,
+            "precision": self.precision,
+            "precision_mode": "relative" if self.relative else "absolute",
             "seconds": dict(self.seconds),
             "value": self.value,
         }
@@ -142,9 +169,15 @@ class Result:
                 storm_lower=self.storm_lower,
                 storm_upper=self.storm_upper,
                 max_abs_diff=self.max_abs_diff,
+                max_rel_diff=self.max_rel_diff,
+                agreement_tolerance=self.agreement,
+                agreement_mode="relative" if self.relative else "absolute",
                 comparison=self.comparison,
                 agrees=self.agrees,
             )
+        if self.property.bound is not None:
+            out.update(satisfied=self.satisfied, certain=self.certain,
+                       satisfying_states=np.flatnonzero(self.satisfying).tolist())
         if self.product is not None:
             out.update(dfa_states=self.product.dfa.num_states, product_states=self.product.num_states)
         return out
@@ -166,7 +199,16 @@ def _load(path: str | os.PathLike, constants: Mapping[str, object] | None) -> tu
     if not path.exists():
         raise ModelLoadError(f"{path}: no such file")
     if reader is read_prism:
-        return read_prism_with_constants(path, constants)
+        model, values = read_prism_with_constants(path, constants)
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelLoadError(f"{path}: cannot read: {exc}") from None
+        try:
+            formulas = prism_formulas(text)
+        except PropertyError as exc:
+            raise ModelLoadError(f"{path}: {exc}") from None
+        return model, {**values, **formulas}
     return reader(path), {}
 
 
@@ -176,6 +218,8 @@ def check(
     *,
     engine: str = "native",
     constants: Mapping[str, object] | None = None,
+    precision: float | None = None,
+    relative: bool | None = None,
 ) -> Result:
     """Check ``prop`` (PRISM syntax, e.g. ``Pmax=? [F "goal"]``) on a model file or an :class:`IMDP`.
 
@@ -185,6 +229,8 @@ def check(
     prop : the query, text or parsed.
     engine : ``"native"``, ``"storm"`` or ``"both"`` (native values, cross-checked with Storm).
     constants : values of the model's undefined constants and of constants in the query (``F<=k``).
+    precision, relative : the certified precision of the native values: ``|value - exact| <= precision *
+        exact`` (``relative``, the default, with precision 1e-6) or ``<= precision`` (``relative=False``).
     """
     start = perf_counter()
     imdp, known = (model, {}) if isinstance(model, IMDP) else _load(model, constants)
@@ -194,7 +240,7 @@ def check(
     known = {**known, **(constants or {})}
     if isinstance(prop, str):
         prop = parse_property(prop, known)
-    result = check_model(imdp, prop, engine=engine, constants=known)
+    result = check_model(imdp, prop, engine=engine, constants=known, precision=precision, relative=relative)
     seconds = {**result.seconds, "load": load, "total": perf_counter() - start}
     return dataclasses.replace(result, seconds=seconds)
 
@@ -205,20 +251,24 @@ def check_file(
     *,
     engine: str = "native",
     constants: Mapping[str, object] | None = None,
+    precision: float | None = None,
+    relative: bool | None = None,
 ) -> list[Result]:
-    """Check every query of the PRISM properties file ``props`` on the model (loaded once), in file order."""
+    """Check every query of the PRISM properties file ``props`` on the model (loaded once), in file order
+    (``precision``, ``relative`` as in :func:`check`)."""
     start = perf_counter()
     imdp, known = (model, {}) if isinstance(model, IMDP) else _load(model, constants)
     load = 0.0 if imdp is model else perf_counter() - start
     text = read_text(props, error=PropertyError, kind="a properties text file")
     _check_constants(constants, known.keys(), _identifiers(text))
     parsed = read_props_file(props, {**known, **(constants or {})})
-    known = {**known, **(constants or {}), **parsed.constants}
+    known = {**known, **(constants or {}), **parsed.constants, **parsed.formulas}
     labels = _file_labels(imdp, parsed, known)
     results = []
     for prop in parsed.properties:
         tick = perf_counter()
-        result = check_model(imdp, prop, engine=engine, constants=known, labels=labels)
+        result = check_model(imdp, prop, engine=engine, constants=known, labels=labels, precision=precision,
+                             relative=relative)
         seconds = {**result.seconds, "load": load, "total": perf_counter() - tick}
         results.append(dataclasses.replace(result, seconds=seconds))
     return results
@@ -252,12 +302,18 @@ def check_model(
     engine: str = "native",
     constants: Mapping[str, object] | None = None,
     labels: Mapping[str, np.ndarray] | None = None,
+    precision: float | None = None,
+    relative: bool | None = None,
 ) -> Result:
     """Check ``prop`` on ``model`` with ``engine`` (see :func:`check`); ``seconds["load"]`` is 0.
 
-    ``constants`` give values to the constants in the query, ``labels`` extra labels (a properties
-    file's) besides the model's.
+    ``constants`` give values to the constants in the query (and PRISM formula definitions, as
+    :class:`~bmdp_mc.state_formula.StateFormula`), ``labels`` extra labels (a properties file's) besides
+    the model's; ``precision``, ``relative`` as in :func:`check`.
     """
+    from .solvers.ivi import resolve_precision
+
+    precision, relative = resolve_precision(precision, relative)
     if engine not in ENGINES:
         raise BmdpError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
     constants = dict(constants or {})
@@ -270,11 +326,27 @@ def check_model(
         )
     start = perf_counter()
     if prop.quantity == "R":
-        result = _check_reward(model, prop, engine, constants, labels or {})
+        result = _check_reward(model, prop, engine, constants, labels or {}, precision, relative)
     else:
-        result = _check_probability(model, prop, engine, constants, labels or {})
+        result = _check_probability(model, prop, engine, constants, labels or {}, precision, relative)
     result.seconds["total"] = perf_counter() - start
-    return dataclasses.replace(result, value=_value(prop, result, deterministic))
+    result = dataclasses.replace(result, value=_value(prop, result, deterministic))
+    return _decide(prop, result) if prop.bound is not None else result
+
+
+def _decide(prop: Property, result: Result) -> Result:
+    """A bound query's answer: the states where the bound holds (on the robust value, see
+    :mod:`bmdp_mc.properties`), whether it holds at the initial state, and whether that is certain (the
+    threshold lies outside the certified error of the value)."""
+    relation, p = prop.bound
+    values = result.lower_values if prop.nature == "min" else result.upper_values
+    holds = _RELATION[relation](values, p)
+    value = float(values[result.initial])
+    certain = result.error_bound is not None and abs(value - p) > result.error_bound
+    return dataclasses.replace(result, satisfied=bool(holds[result.initial]), satisfying=holds, certain=certain)
+
+
+_RELATION = {">=": np.greater_equal, ">": np.greater, "<=": np.less_equal, "<": np.less}
 
 
 def _value(prop: Property, result: Result, deterministic: bool) -> float | None:
@@ -288,32 +360,47 @@ def _value(prop: Property, result: Result, deterministic: bool) -> float | None:
     return None
 
 
-def _check_probability(model: IMDP, prop: Property, engine: str, constants, labels) -> Result:
+def _check_probability(model: IMDP, prop: Property, engine: str, constants, labels, precision: float,
+                       relative: bool) -> Result:
     from .solvers.storm import cross_check, storm_interval
 
-    solved, target, constraint, product = _reachability_problem(model, prop, constants, labels)
-    query = dict(constraint=constraint, steps=prop.steps, maximize=prop.maximize)
+    solved, target, constraint, product, dual = _reachability_problem(model, prop, constants, labels)
+    next_step = prop.temporal == "X"
+    # the dual of G, W, R: 1 - P[the negated until], the controller's and nature's optimisation reversed
+    query = dict(constraint=constraint, steps=prop.steps, maximize=prop.maximize != dual)
     seconds: dict[str, float] = {"load": 0.0}
     extra: dict = {}
     if engine == "storm":
         tick = perf_counter()
-        (low_values, low_policy), (high_values, high_policy) = storm_interval(solved, target, **query)
+        low, high = storm_interval(solved, target, **query, next_step=next_step)
         seconds["storm"] = perf_counter() - tick
+        extra["error_bound"] = None
     else:
-        from .solvers.ivi import solve_interval
+        from .solvers.ivi import solve_interval, solve_next
 
         tick = perf_counter()
-        low, high = solve_interval(solved, target, **query)
+        if next_step:
+            solutions = tuple(solve_next(solved, target, maximize=query["maximize"], nature=nat) for nat in ("min", "max"))
+        else:
+            solutions = solve_interval(solved, target, **query, precision=precision, relative=relative, complement=dual)
         seconds["solve"] = perf_counter() - tick
-        low_values, low_policy, high_values, high_policy = low.values, low.policy, high.values, high.policy
-        extra["converged"] = bool(low.converged and high.converged)
+        low, high = ((sol.values, sol.policy) for sol in solutions)
+        extra["converged"] = bool(all(sol.converged for sol in solutions))
+        extra["error_bound"] = max(sol.error_at(solved.initial) for sol in solutions)
     if engine == "both":
-        compared = cross_check(solved, target, **query, native=(low_values, high_values))
-        extra.update(_comparison(compared, solved.initial, seconds))
-    return _result(prop, engine, solved, (low_values, low_policy), (high_values, high_policy), seconds, product, extra)
+        storm_precision, storm_relative = (1e-14, False) if dual else (min(precision, 1e-6) * 1e-3, True)
+        compared = cross_check(solved, target, **query, native=(low[0], high[0]), next_step=next_step,
+                               precision=storm_precision, relative=storm_relative)
+        extra.update(_comparison(compared, solved.initial, seconds, dual=dual))
+        extra["agreement"] = max(AGREEMENT, 2 * precision)
+    if dual:
+        low, high = (1.0 - high[0], high[1]), (1.0 - low[0], low[1])
+    result = _result(prop, engine, solved, low, high, seconds, product, extra)
+    return dataclasses.replace(result, precision=precision, relative=relative)
 
 
-def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels) -> Result:
+def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels, precision: float,
+                  relative: bool) -> Result:
     from .solvers.rewards import solve_reward_interval
     from .solvers.storm import cross_check_reward, storm_reward_interval
 
@@ -337,10 +424,13 @@ def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels) -
         seconds["solve"] = perf_counter() - tick
         low, high = ((s.values, s.policy) for s in solutions)
         extra["converged"] = bool(all(s.converged for s in solutions))
+    extra["error_bound"] = None  # expected rewards: value iteration with a stopping threshold, not certified
     if engine == "both":
         compared = cross_check_reward(model, rewards, target, **query, native=(low[0], high[0]))
         extra.update(_comparison(compared, model.initial, seconds))
-    return _result(prop, engine, model, low, high, seconds, product, extra)
+        extra["agreement"] = max(AGREEMENT, 2 * precision)
+    result = _result(prop, engine, model, low, high, seconds, product, extra)
+    return dataclasses.replace(result, precision=precision, relative=relative)
 
 
 def _product_rewards(product: Product, rewards: Rewards) -> Rewards:
@@ -374,16 +464,34 @@ def _reward_structure(model: IMDP, prop: Property):
     return model.rewards[prop.reward]
 
 
-def _comparison(compared, initial: int, seconds: dict[str, float]) -> dict:
+def _comparison(compared, initial: int, seconds: dict[str, float], *, dual: bool = False) -> dict:
+    """The cross-check's fields of :class:`Result`; with ``dual`` the compared values are those of the negated
+    until, so the query's are one minus them (nature's resolutions swapped)."""
     seconds["storm"] = compared.storm_seconds
     if compared.native_seconds:
         seconds["solve_compared"] = compared.native_seconds
+    native, storm = (compared.native_lower, compared.native_upper), (compared.storm_lower, compared.storm_upper)
+    if dual:
+        native, storm = (1.0 - native[1], 1.0 - native[0]), (1.0 - storm[1], 1.0 - storm[0])
     return dict(
-        storm_lower=float(compared.storm_lower[initial]),
-        storm_upper=float(compared.storm_upper[initial]),
-        max_abs_diff=compared.max_abs_diff,
+        storm_lower=float(storm[0][initial]),
+        storm_upper=float(storm[1][initial]),
+        max_abs_diff=max(_diff(native[0], storm[0]), _diff(native[1], storm[1])),
+        max_rel_diff=max(_diff(native[0], storm[0], True), _diff(native[1], storm[1], True)),
         comparison=compared.comparison,
     )
+
+
+def _diff(a: np.ndarray, b: np.ndarray, relative: bool = False) -> float:
+    """Largest ``|a - b|`` (relative: divided by ``max(|a|, |b|)``) over the states; equal values (infinities
+    too) differ by 0."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    same = a == b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.abs(a - b)
+        if relative:
+            d = d / np.maximum(np.abs(a), np.abs(b))
+        return float(np.max(np.where(same, 0.0, d), initial=0.0))
 
 
 def _result(prop, engine, solved: IMDP, low, high, seconds, product, extra) -> Result:
@@ -410,21 +518,28 @@ def _result(prop, engine, solved: IMDP, low, high, seconds, product, extra) -> R
 
 def _reachability_problem(
     model: IMDP, prop: Property, constants: Mapping[str, object], labels: Mapping[str, np.ndarray]
-) -> tuple[IMDP, np.ndarray, np.ndarray | None, Product | None]:
-    """The model to solve for ``prop``, its target mask, its constraint mask (``None``: plain eventually)
-    and the product it is (``None`` for reachability queries).
+) -> tuple[IMDP, np.ndarray, np.ndarray | None, Product | None, bool]:
+    """The model to solve for ``prop``, its target mask, its constraint mask (``None``: plain eventually),
+    the product it is (``None`` for reachability queries) and whether the query is the dual (one minus) of
+    that until.
 
     Reachability queries are solved on ``model`` itself, their state formulas evaluated on its states;
     LTL path formulas on the product of ``model`` with the formula's DFA, whose target is the product's
-    ``accept`` label.
+    ``accept`` label. ``G phi`` is the dual of ``F !phi``, ``phi1 W phi2`` of ``!phi2 U (!phi1 & !phi2)``,
+    ``phi1 R phi2`` of ``!phi1 U !phi2`` (bounded alike); ``X phi`` has target ``phi``.
     """
     if prop.kind == "ltl":
         product = _product(model, prop, labels)
-        return product.imdp, product.accepting, None, product
-    constraint = None
-    if prop.constraint_formula is not None:
-        constraint = _states(model, prop, prop.constraint_formula, constants, labels)
-    return model, _states(model, prop, prop.target_formula, constants, labels), constraint, None
+        return product.imdp, product.accepting, None, product, False
+    right = _states(model, prop, prop.target_formula, constants, labels)
+    left = None if prop.constraint_formula is None else _states(model, prop, prop.constraint_formula, constants, labels)
+    if prop.temporal == "G":
+        return model, ~right, None, None, True
+    if prop.temporal == "W":
+        return model, ~left & ~right, ~right, None, True
+    if prop.temporal == "R":
+        return model, ~right, ~left, None, True
+    return model, right, left, None, False
 
 
 def _product(model: IMDP, prop: Property, labels: Mapping[str, np.ndarray]) -> Product:
@@ -433,7 +548,9 @@ def _product(model: IMDP, prop: Property, labels: Mapping[str, np.ndarray]) -> P
 
     missing = [name for name in prop.labels if name not in model.labels and name in labels]
     base = model.with_labels({name: labels[name] for name in missing}) if missing else model
-    return product_for_formula(base, prop.path)
+    from .ltl import parse
+
+    return product_for_formula(base, parse(prop.path, precedence="prism"))
 
 
 def _states(model: IMDP, prop: Property, formula: StateFormula, constants, labels) -> np.ndarray:

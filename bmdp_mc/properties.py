@@ -10,13 +10,22 @@ nondeterminism). The path formula is kept verbatim (:attr:`Property.path`) and c
 * ``kind == "reach"``: ``F phi``, ``phi1 U phi2`` and their step-bounded forms ``F<=k``, ``U<=k``
   (``<k`` means ``<=k-1``, as in PRISM's discrete time), the ``phi`` being state formulas
   (:mod:`bmdp_mc.state_formula`) and ``k`` an integer expression over constants;
+* ``kind == "pctl"``: ``X phi``, ``G phi``, ``G<=k phi``, ``phi1 W phi2``, ``phi1 R phi2`` and the
+  step-bounded ``W<=k``, ``R<=k`` over state formulas (:attr:`Property.temporal` names the operator);
+  ``G``, ``W`` and ``R`` are solved by duality (``P[G phi] = 1 - P[F !phi]`` with the controller's and
+  nature's optimisation reversed);
 * ``kind == "ltl"``: any other ``P`` path formula built only from quoted labels, ``true``/``false``,
-  parentheses and the operators ``! & | => U F G X R W`` (the co-safe LTL of :mod:`bmdp_mc.ltl`), left to
-  the product construction;
+  parentheses and the operators ``! & | => U F G X R W`` (the co-safe LTL of :mod:`bmdp_mc.ltl`), read
+  with PRISM's precedence (as PRISM and Storm read it) and left to the product construction;
 * ``kind == "reward"``: ``R...=? [F phi]``, the expected reward accumulated until ``phi`` is reached;
 * ``kind == "ltl_reward"``: ``R...=? [psi]`` with ``psi`` co-safe LTL over quoted labels (``X F "goal"``),
   the expected reward accumulated until ``psi`` is satisfied (through the product);
 * ``kind == "cumulative"``: ``R...=? [C<=k]``, the expected reward of the first ``k`` steps.
+
+The head may instead be a bound, ``P>=p [...]``, ``P>p``, ``P<=p``, ``P<p`` (:attr:`Property.bound`): the
+query holds at a state when it holds for every controller strategy and every resolution of the
+intervals, so ``P>=p`` and ``P>p`` are decided on ``Pmin`` with nature minimising, ``P<=p`` and ``P<p`` on
+``Pmax`` with nature maximising.
 
 Everything else is a :class:`~bmdp_mc.errors.PropertyError` naming the query.
 """
@@ -35,6 +44,7 @@ __all__ = ["Property", "parse_property"]
 _LTL = re.compile(r'(?:\s*(?:"[^"]+"|true|false|[()!&|]|<=>|<->|->|=>|<=\s*\d+|[UFGXRWM](?![A-Za-z0-9_])))*\s*')
 _OPERATOR = re.compile(r"(?P<q>[PR])(?P<op>max|min)?(?P<nature>max|min)?")
 _SPEC = re.compile(r"(?P<op>max|min)(?P<nature>max|min)?")
+_RELATIONS = (">=", ">", "<=", "<")
 
 
 @dataclass(frozen=True)
@@ -47,9 +57,16 @@ class Property:
     operator : ``"max"`` or ``"min"``, what the controller does with the probability or reward; ``None``
         for ``P=?`` / ``R=?`` (no nondeterminism to resolve).
     path : the path formula between the brackets, stripped.
-    kind : ``"reach"``, ``"ltl"``, ``"reward"``, ``"ltl_reward"`` or ``"cumulative"`` (see the module docstring).
-    target : the target state formula as written (a label's name when it is one quoted label).
-    constraint : the until's left side likewise; ``None`` for plain eventually (and ``true U``).
+    kind : ``"reach"``, ``"pctl"``, ``"ltl"``, ``"reward"``, ``"ltl_reward"`` or ``"cumulative"`` (see the module
+        docstring).
+    target : the target state formula as written (a label's name when it is one quoted label); for
+        ``pctl``: the operand of ``X``/``G``, the right operand of ``W``/``R``.
+    constraint : the until's left side likewise; ``None`` for plain eventually (and ``true U``); for
+        ``pctl``: the left operand of ``W``/``R``.
+    temporal : the path operator: ``"F"``, ``"U"``, ``"X"``, ``"G"``, ``"W"`` or ``"R"`` (``None`` for LTL and
+        rewards).
+    bound : ``(relation, p)`` of a bound query ``P>=p [...]`` (relation ``">="``, ``">"``, ``"<="``, ``"<"``),
+        else ``None``.
     steps : step bound ``k`` of ``F<=k``, ``U<=k``, ``C<=k``; ``None`` when unbounded.
     nature : ``"min"`` / ``"max"`` when the spelling fixes nature's resolution (``Pmaxmin`` ...), else ``None``.
     reward : name of the reward structure of an ``R`` query (``None``: the model's only one).
@@ -69,6 +86,8 @@ class Property:
     name: str | None = None
     target_formula: StateFormula | None = None
     constraint_formula: StateFormula | None = None
+    temporal: str | None = None
+    bound: tuple[str, float] | None = None
 
     @property
     def maximize(self) -> bool:
@@ -100,8 +119,15 @@ class Property:
         head = self.quantity
         if self.reward is not None:
             head += f'{{"{self.reward}"}}'
-        head += (self.operator or "") + (self.nature or "") + "=?"
+        if self.bound is not None:
+            head += f"{self.bound[0]}{self.bound[1]!r}"
+        else:
+            head += (self.operator or "") + (self.nature or "") + "=?"
         bound = "" if self.steps is None else f"<={self.steps}"
+        if self.kind == "pctl":
+            if self.temporal in ("X", "G"):
+                return f"{head} [{self.temporal}{bound} {self.target_formula.text}]"
+            return f"{head} [{self.constraint_formula.text} {self.temporal}{bound} {self.target_formula.text}]"
         if self.kind in ("ltl", "ltl_reward"):
             return f"{head} [{self.path}]"
         if self.kind == "cumulative":
@@ -128,32 +154,33 @@ def _parse_property(text: str, constants: Mapping[str, object] | None, name: str
     source = text.strip()
     tokens = tokenize(source)
     parser = ExpressionParser(tokens, source)
-    quantity, operator, nature, reward = _operator(parser, source)
+    quantity, operator, nature, reward, bound = _operator(parser, source, constants)
     open_ = parser.expect("[")
     close = _matching_bracket(tokens, parser.pos - 1, source)
     if tokens[close + 1].kind != "end":
         raise PropertyError(f"cannot parse property {source!r}: unexpected text after ']'")
     path = source[open_.pos + 1 : tokens[close].pos].strip()
     inner = tokens[parser.pos : close] + [_end(tokens[close])]
-    base = dict(text=source, operator=operator, path=path, nature=nature, reward=reward, name=name)
+    base = dict(text=source, operator=operator, path=path, nature=nature, reward=reward, name=name, bound=bound)
     if quantity == "R":
         return _reward_path(inner, path, source, constants, base)
     try:
-        return _reach_path(inner, path, source, constants, base)
+        return _reach_path(_unwrap(inner), path, source, constants, base)
     except PropertyError as exc:
         if _is_ltl(path):
             return _ltl_property("ltl", path, source, base)
         if "undefined constant" in str(exc) or "step bound" in str(exc):
             raise
         raise PropertyError(
-            f"cannot parse the path formula {path!r} of {source!r}: expected F phi, phi U phi, their step-bounded "
-            f"forms F<=k, U<=k (phi a state formula such as \"goal\" or s=2 | s=4), or co-safe LTL over quoted labels"
+            f"cannot parse the path formula {path!r} of {source!r}: expected F phi, phi U phi, X phi, G phi, "
+            f"phi W phi, phi R phi, their step-bounded forms F<=k, U<=k, G<=k, W<=k, R<=k (phi a state formula "
+            f"such as \"goal\" or s=2 | s=4), or co-safe LTL over quoted labels"
         ) from None
 
 
 # ---------------------------------------------------------------------- pieces
-def _operator(parser: ExpressionParser, source: str) -> tuple[str, str | None, str | None, str | None]:
-    """(quantity, controller, nature, reward name) of the ``P...=?`` / ``R{"r"}...=?`` head."""
+def _operator(parser: ExpressionParser, source: str, constants) -> tuple:
+    """(quantity, controller, nature, reward name, bound) of the ``P...=?`` / ``R{"r"}...=?`` / ``P>=p`` head."""
     expected = f"cannot parse property {source!r}: expected Pmax=? [path formula] or Pmin=? [path formula] (or R...=? [...])"
     tok = parser.peek
     match = _OPERATOR.fullmatch(tok.text) if tok.kind == "id" else None
@@ -161,6 +188,17 @@ def _operator(parser: ExpressionParser, source: str) -> tuple[str, str | None, s
         raise PropertyError(expected)
     parser.pos += 1
     quantity, operator, nature, reward = match["q"], match["op"], match["nature"], None
+    if quantity == "P" and operator is None and parser.peek.text in _RELATIONS:
+        relation = parser.peek.text
+        parser.pos += 1
+        value = constant_value(parser.expression(relations=False), constants, source)
+        if isinstance(value, bool) or not 0.0 <= float(value) <= 1.0:
+            raise PropertyError(f"{source!r}: the probability bound must be a number in [0, 1], got {value!r}")
+        if parser.peek.text != "[":
+            raise PropertyError(expected)
+        # robust reading: the bound holds for every strategy and every resolution of the intervals
+        operator = nature = "min" if relation in (">=", ">") else "max"
+        return quantity, operator, nature, None, (relation, float(value))
     if quantity == "R" and operator is None and parser.accept("{"):
         label = parser.peek
         if label.kind != "label":
@@ -176,8 +214,8 @@ def _operator(parser: ExpressionParser, source: str) -> tuple[str, str | None, s
             parser.pos += 1
             operator, nature = found["op"], found["nature"]
     if parser.accept("=") is None or parser.accept("?") is None or parser.peek.text != "[":
-        raise PropertyError(expected + "; only numerical queries (=?) are supported")
-    return quantity, operator, nature, reward
+        raise PropertyError(expected + "; or a bound P>=p [path formula]")
+    return quantity, operator, nature, reward, None
 
 
 def _matching_bracket(tokens, start: int, source: str) -> int:
@@ -222,24 +260,50 @@ def _finish(parser: ExpressionParser) -> None:
         parser.fail("unexpected text in the path formula")
 
 
+def _unwrap(tokens: list[Token]) -> list[Token]:
+    """The tokens without parentheses around the whole path formula (``[(G !s=1)]``)."""
+    while (len(tokens) > 2 and tokens[0].text == "(" and tokens[0].kind == "op"
+           and _closing(tokens, 0) == len(tokens) - 2):
+        tokens = tokens[1:-2] + [_end(tokens[-2])]
+    return tokens
+
+
+def _closing(tokens: list[Token], start: int) -> int:
+    depth = 0
+    for i in range(start, len(tokens)):
+        if tokens[i].kind == "op" and tokens[i].text == "(":
+            depth += 1
+        elif tokens[i].kind == "op" and tokens[i].text == ")":
+            depth -= 1
+            if depth == 0:
+                return i
+    return -1
+
+
 def _reach_path(tokens, path: str, source: str, constants, base: dict) -> Property:
     parser = ExpressionParser(tokens, source)
     constraint = None
-    if parser.peek.kind == "id" and parser.peek.text == "F":
+    tok = parser.peek
+    if tok.kind == "id" and tok.text in ("F", "G", "X"):
+        temporal = tok.text
         parser.pos += 1
     else:
         constraint = _formula(parser)
-        if not (parser.peek.kind == "id" and parser.peek.text == "U"):
-            parser.fail("expected 'U'")
+        if not (parser.peek.kind == "id" and parser.peek.text in ("U", "W", "R")):
+            parser.fail("expected 'U', 'W' or 'R'")
+        temporal = parser.peek.text
         parser.pos += 1
-        if constraint.ast == ("bool", True):
+        if temporal == "U" and constraint.ast == ("bool", True):
             constraint = None
-    steps = _bound(parser, constants, source)
+    steps = None if temporal == "X" else _bound(parser, constants, source)
     target = _formula(parser)
     _finish(parser)
+    if temporal in ("F", "U"):
+        temporal = "U" if constraint is not None else "F"
     return Property(
-        kind="reach", target=_name(target), constraint=None if constraint is None else _name(constraint),
-        steps=steps, target_formula=target, constraint_formula=constraint, **base,
+        kind="reach" if temporal in ("F", "U") else "pctl", target=_name(target),
+        constraint=None if constraint is None else _name(constraint), steps=steps, target_formula=target,
+        constraint_formula=constraint, temporal=temporal, **base,
     )
 
 
@@ -274,12 +338,14 @@ def _reward_path(tokens, path: str, source: str, constants, base: dict) -> Prope
 
 
 def _ltl_property(kind: str, path: str, source: str, base: dict) -> Property:
-    """An LTL query, unless bmdp_mc's LTL precedence and PRISM's read ``path`` differently."""
-    from .ltl import prism_ambiguity
+    """An LTL query, its path formula read with PRISM's precedence (checked to parse here)."""
+    from .errors import LTLError
+    from .ltl import parse
 
-    why = prism_ambiguity(path)
-    if why is not None:
-        raise PropertyError(f"property {source!r}: {why}")
+    try:
+        parse(path, cosafe=False, precedence="prism")  # co-safety is the product's to check
+    except LTLError as exc:
+        raise PropertyError(f"property {source!r}: {exc}") from None
     return Property(kind=kind, **base)
 
 

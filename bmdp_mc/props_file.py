@@ -6,6 +6,7 @@ Accepted items, in any order, separated by whitespace or newlines (a query may s
 * ``const int k = 3;``, ``const double p;`` (undefined: its value must be given), ``const bool b = true;``
   (``int``/``double``/``bool``; without a type: ``int``);
 * ``label "near" = s>=4 & "safe";``, usable by the queries after it;
+* ``formula near = s>=4;`` (PRISM's formula definitions; a model's own are usable too);
 * queries ``Pmax=? [ ... ]``, ``R{"time"}min=? [ F "done" ]``, optionally named ``"p1": Pmax=? [...]``
   and optionally followed by ``;`` (see :mod:`bmdp_mc.properties`).
 
@@ -40,11 +41,13 @@ class PropsFile:
     properties : the queries in file order (each with its ``name``, ``None`` when unnamed).
     labels : label name -> state formula, the file's own labels in file order.
     constants : values of the file's constants (declared in the file or given).
+    formulas : formula name -> expression, the file's ``formula`` definitions.
     """
 
     properties: tuple[Property, ...]
     labels: dict[str, StateFormula] = field(default_factory=dict)
     constants: dict[str, object] = field(default_factory=dict)
+    formulas: dict[str, StateFormula] = field(default_factory=dict)
 
 
 def read_props_file(path: str | os.PathLike, constants: Mapping[str, object] | None = None) -> PropsFile:
@@ -64,6 +67,7 @@ def parse_props(text: str, constants: Mapping[str, object] | None = None, *, sou
     given = dict(known)
     file_constants: dict[str, object] = {}
     labels: dict[str, StateFormula] = {}
+    formulas: dict[str, StateFormula] = {}
     props: list[Property] = []
 
     def where(pos: int) -> str:
@@ -80,6 +84,9 @@ def parse_props(text: str, constants: Mapping[str, object] | None = None, *, sou
             if tok.kind == "id" and tok.text == "const":
                 name, value = _constant(parser, known, given)
                 known[name] = file_constants[name] = value
+            elif tok.kind == "id" and tok.text == "formula":
+                name, formula = _definition(parser)
+                known[name] = formulas[name] = formula
             elif tok.kind == "id" and tok.text == "label":
                 name, formula = _label(parser)
                 labels[name] = formula
@@ -89,7 +96,7 @@ def parse_props(text: str, constants: Mapping[str, object] | None = None, *, sou
             raise PropertyError(f"{where(tok.pos)}: {exc}") from None
     if not props:
         raise PropertyError(f"{source}: the properties file has no query")
-    return PropsFile(tuple(props), labels, file_constants)
+    return PropsFile(tuple(props), labels, file_constants, formulas)
 
 
 def _constant(parser: ExpressionParser, known: dict, given: dict) -> tuple[str, object]:
@@ -134,6 +141,20 @@ def _label(parser: ExpressionParser) -> tuple[str, StateFormula]:
     tok = parser.peek
     if tok.kind != "label":
         parser.fail("expected a quoted label name")
+    parser.pos += 1
+    parser.expect("=")
+    start = parser.peek.pos
+    ast = parser.expression()
+    formula = StateFormula(parser.source[start : parser.peek.pos].strip(), ast)
+    parser.expect(";")
+    return tok.text, formula
+
+
+def _definition(parser: ExpressionParser) -> tuple[str, StateFormula]:
+    parser.pos += 1  # formula
+    tok = parser.peek
+    if tok.kind != "id":
+        parser.fail("expected the formula's name")
     parser.pos += 1
     parser.expect("=")
     start = parser.peek.pos

@@ -23,7 +23,8 @@ import numpy as np
 
 from .errors import PropertyError
 
-__all__ = ["Token", "tokenize", "ExpressionParser", "StateFormula", "parse_state_formula", "constant_value"]
+__all__ = ["Token", "tokenize", "ExpressionParser", "StateFormula", "parse_state_formula", "constant_value",
+           "prism_formulas"]
 
 _TOKEN = re.compile(
     r"""\s*(?:(?P<num>\d+\.\d*(?:[eE][+-]?\d+)?|\d*\.\d+(?:[eE][+-]?\d+)?|\d+(?:[eE][+-]?\d+)?)
@@ -267,7 +268,10 @@ class StateFormula:
             if name in model.state_values:
                 return model.state_values[name]
             if name in constants:
-                return constants[name]
+                value = constants[name]
+                if isinstance(value, StateFormula):  # a PRISM formula definition
+                    return _evaluate(value.ast, lookup)
+                return value
             known = ", ".join(sorted(model.state_values)) or "none"
             raise PropertyError(
                 f"{self.text.strip()!r}: unknown variable or undefined constant {name!r}; the model's variables are: {known}"
@@ -295,9 +299,29 @@ def constant_value(ast: tuple, constants: Mapping[str, object], source: str) -> 
 
     def lookup(kind: str, name: str):
         if kind == "id" and name in constants:
-            return constants[name]
+            value = constants[name]
+            return _evaluate(value.ast, lookup) if isinstance(value, StateFormula) else value
         what = "label" if kind == "label" else "constant"
         raise PropertyError(f"{source.strip()!r}: undefined {what} {name!r} (give it with --const {name}=...)")
 
     value = _evaluate(ast, lookup)
     return value.item() if isinstance(value, np.generic) else value
+
+
+_COMMENTS = re.compile(r'("[^"\n]*")|//[^\n]*')
+_FORMULA = re.compile(r"\bformula\s+([A-Za-z_][A-Za-z0-9_]*)\s*=([^;]*);")
+
+
+def prism_formulas(text: str) -> dict[str, StateFormula]:
+    """The ``formula name = expression;`` definitions of a PRISM model or properties text, in order.
+
+    In a query (or another formula) the name stands for its expression, evaluated on each state.
+    """
+    text = _COMMENTS.sub(lambda m: m.group(1) or "", text)
+    out: dict[str, StateFormula] = {}
+    for name, body in _FORMULA.findall(text):
+        try:
+            out[name] = parse_state_formula(body)
+        except PropertyError as exc:
+            raise PropertyError(f"formula {name!r}: {exc}") from None
+    return out

@@ -49,7 +49,7 @@ def test_zero_example_pmin_and_bounded():
 
 def test_robot_grid_is_compared_unbounded():
     # One windy move is unavoidable: intended p, lava q, stay otherwise; success p / (p + q).
-    result = bmdp_mc.check(GRID, 'Pmax=? ["safe" U "goal"]', engine="both")
+    result = bmdp_mc.check(GRID, 'Pmax=? ["safe" U "goal"]', engine="both", precision=1e-10)
     assert result.lower == pytest.approx(0.7 / 0.9, abs=1e-8)
     assert result.upper == pytest.approx(0.85 / 0.9, abs=1e-8)
     assert result.comparison == "unbounded" and result.agrees
@@ -227,7 +227,7 @@ def test_cli_exit_1_when_storm_disagrees(capsys, monkeypatch):
         return (low + 1e-4, lp), (high, hp)
 
     monkeypatch.setattr(storm, "storm_interval", perturbed)
-    status, out, _ = run_cli(capsys, GRID, 'Pmax=? [F "goal"]', "--engine", "both", "--json")
+    status, out, _ = run_cli(capsys, GRID, 'Pmax=? [F "goal"]', "--engine", "both", "--json", "--precision", "1e-10")
     data = json.loads(out)
     assert status == 1 and data["max_abs_diff"] == pytest.approx(1e-4, rel=1e-3) and data["agrees"] is False
     status, out, _ = run_cli(capsys, GRID, 'Pmax=? [F "goal"]', "--engine", "both")

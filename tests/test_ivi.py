@@ -190,7 +190,7 @@ def test_policy_attains_where_naive_argmax_loops(index, nature):
     assert naive_value < sol.values[0] - 0.1  # the first choice loops
     attained = oracle_values(fix_policy(model, sol.policy), goal, nature=nature)[0]
     assert attained == pytest.approx(sol.values[0], abs=1e-9)
-    again = solve_reachability(fix_policy(model, sol.policy), goal, nature=nature)
+    again = solve_reachability(fix_policy(model, sol.policy), goal, nature=nature, tolerance=1e-14)
     assert again.values[0] == pytest.approx(sol.values[0], abs=1e-9)
 
 
@@ -339,33 +339,36 @@ def test_max_iterations_reports_not_converged():
 
 @pytest.mark.parametrize("maximize, nature", COMBOS)
 def test_certified_error_bound(maximize, nature):
-    """With ``max_error`` the values are proven within it: lower bound <= exact <= lower bound + error_bound."""
+    """The bracket contains the exact value and meets the precision asked for, absolute or relative."""
     for seed in range(3):
         m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
         goal = m.labels["goal"]
-        exact = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-15).values
-        loose = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-4)
-        assert loose.error_bound == np.inf or np.all(exact <= loose.values + loose.error_bound + 1e-12)
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-4, max_error=1e-6)
-        assert sol.error_bound <= 1e-6
-        assert np.all(sol.values <= exact + 1e-12)
-        assert np.all(exact <= sol.values + sol.error_bound + 1e-12)
+        exact = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=1e-14, relative=False).values
+        for precision, relative in ((1e-4, False), (1e-6, False), (1e-3, True), (1e-6, True)):
+            sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=precision, relative=relative)
+            assert sol.converged and (sol.precision, sol.relative) == (precision, relative)
+            assert np.all(sol.below <= exact + 1e-13) and np.all(exact <= sol.above + 1e-13)
+            err = np.abs(sol.values - exact)
+            assert np.all(err <= 0.5 * (sol.above - sol.below) + 1e-13) and err.max() <= sol.error_bound + 1e-13
+            allowed = precision * exact if relative else precision
+            assert np.all(err <= allowed + 1e-13)
     for m in small_models(10, seed=51):
         goal = m.labels["goal"]
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-3, max_error=1e-8)
+        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=1e-8, relative=False)
         ref = oracle_values(m, goal, maximize=maximize, nature=nature)
         assert sol.error_bound <= 1e-8
         assert np.all(np.abs(ref - sol.values) <= sol.error_bound + 1e-9)
 
 
-def test_stopping_rule_alone_is_not_a_bound():
-    """Documented behaviour: the absolute-change rule can stop farther than ``tolerance`` from the value."""
+def test_old_keywords_are_absolute_precisions():
+    """``tolerance`` and ``max_error`` (the older keywords) now ask for a certified absolute error."""
     m = random_imdp(2000, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=0)
     goal = m.labels["goal"]
-    exact = solve_reachability(m, goal, tolerance=1e-15).values
-    sol = solve_reachability(m, goal, tolerance=1e-6)
-    assert sol.converged and np.abs(exact - sol.values).max() > 1e-6
-    assert sol.error_bound == np.inf or sol.error_bound >= np.abs(exact - sol.values).max()
+    exact = solve_reachability(m, goal, precision=1e-14, relative=False).values
+    for keywords in ({"tolerance": 1e-6}, {"max_error": 1e-6}):
+        sol = solve_reachability(m, goal, **keywords)
+        assert sol.converged and not sol.relative and sol.precision == 1e-6
+        assert np.abs(exact - sol.values).max() <= 1e-6
 
 
 def test_laws_on_random_models_with_zero_lower_bounds():
@@ -397,7 +400,7 @@ def test_tiny_branches_are_not_rounded_away(nature):
     model = IMDP.from_dict(
         {0: {"a": {0: 1.0 - g - f, 1: g, 2: f}}, 1: {"stay": {1: 1.0}}, 2: {"stay": {2: 1.0}}}, labels={"goal": [1]}
     )
-    sol = solve_reachability(model, model.labels["goal"], nature=nature, tolerance=1e-16)
+    sol = solve_reachability(model, model.labels["goal"], nature=nature, precision=1e-4)
     assert sol.values[0] > 0.0
     assert sol.values[0] == pytest.approx(g / (g + f), rel=1e-3)
 

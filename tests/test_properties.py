@@ -36,7 +36,7 @@ def test_path_formula_is_kept_verbatim_and_labels_listed():
 @pytest.mark.parametrize(
     "text",
     [
-        'Pmax=? [(!"p9" U "p1") & F "p9"]', 'Pmin=? [F ("a" & F "b")]', 'Pmax=? [X "a"]', 'Pmax=? ["a" M "b"]',
+        'Pmax=? [(!"p9" U "p1") & F "p9"]', 'Pmin=? [F ("a" & F "b")]', 'Pmax=? [X F "a"]', 'Pmax=? ["a" M "b"]',
         'Pmax=? [(X "a") -> (F "b")]', 'Pmax=? [(X "a") <-> (F "b")]', 'Pmax=? [(X "a") <=> (F "b")]',
         'Pmax=? [(X "a") => (F "b")]',
     ],
@@ -65,7 +65,8 @@ def test_with_steps_bounds_a_query():
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('P>=0.5 [F "goal"]', "expected Pmax=\\? \\[path formula\\]"),
+        ('P>=1.5 [F "goal"]', "probability bound must be a number in \\[0, 1\\]"),
+        ('P>=0.5 F "goal"', "expected Pmax=\\? \\[path formula\\]"),
         ('Pmax=? F "goal"', "expected Pmax=\\? \\[path formula\\]"),
         ('Pavg=? [F "goal"]', "expected Pmax"),
         ("Pmax=? [F goal &]", "cannot parse the path formula 'F goal &'"),
@@ -81,3 +82,43 @@ def test_with_steps_bounds_a_query():
 def test_errors_name_the_query(text, message):
     with pytest.raises(PropertyError, match=message):
         parse_property(text)
+
+
+@pytest.mark.parametrize(
+    "text, temporal, target, constraint, steps",
+    [
+        ('Pmax=? [X s=1]', "X", "s=1", None, None),
+        ('Pmin=? [G "safe"]', "G", "safe", None, None),
+        ('Pmin=? [G<=4 s<2]', "G", "s<2", None, 4),
+        ('Pmax=? [(G !s=1)]', "G", "!s=1", None, None),
+        ('Pmax=? ["a" W "b"]', "W", "b", "a", None),
+        ('Pmax=? ["a" W<=3 "b"]', "W", "b", "a", 3),
+        ('Pmin=? ["a" R "b"]', "R", "b", "a", None),
+        ('Pmin=? ["a" R<5 "b"]', "R", "b", "a", 4),
+    ],
+)
+def test_pctl_path_formulas(text, temporal, target, constraint, steps):
+    prop = parse_property(text)
+    assert (prop.kind, prop.temporal, prop.target, prop.constraint, prop.steps) == ("pctl", temporal, target, constraint, steps)
+    again = parse_property(prop.to_prism())
+    assert (again.kind, again.temporal, again.steps) == ("pctl", temporal, steps)
+
+
+@pytest.mark.parametrize(
+    "text, bound, operator",
+    [('P>=0.5 [F "goal"]', (">=", 0.5), "min"), ('P>0 [F "goal"]', (">", 0.0), "min"),
+     ('P<=0.25 [G "safe"]', ("<=", 0.25), "max"), ('P<1-0.5 [F "goal"]', ("<", 0.5), "max")],
+)
+def test_bound_queries_are_robust(text, bound, operator):
+    """P>=p holds when the least probability (controller and nature minimising) is >= p; P<p when the
+    greatest is < p."""
+    prop = parse_property(text)
+    assert (prop.bound, prop.operator, prop.nature) == (bound, operator, operator)
+
+
+def test_prism_precedence_in_check_queries():
+    """PRISM's own test property reads as PRISM reads it: X F ("goal1" | "goal2"), no ambiguity refusal."""
+    prop = parse_property('R{"r"}min=? [ X F "goal1"|"goal2" ]')
+    assert prop.kind == "ltl_reward"
+    prop = parse_property('Pmax=? [F "a" & F "b"]')
+    assert prop.kind == "ltl"

@@ -1,8 +1,10 @@
 """``bmdp-mc check MODEL PROP [--engine native|storm|both] [--const N=V,...] [--json]``: solve queries on a model file.
 
 ``PROP`` is one query or the path of a PRISM properties file (every query in it is checked, one row each;
-``--json`` then prints a list). Exit status 0, or 1 when ``--engine both`` finds native and Storm values
-more than 1e-6 apart for some query.
+``--json`` then prints a list). Native values are certified within ``--precision`` (default 1e-6,
+relative to the value; ``--absolute`` for an absolute bound). Exit status 0, or 1 when ``--engine both``
+finds native and Storm values further apart than ``max(1e-6, 2 * precision)`` relative to the value
+(absolute with ``--absolute``) for some query.
 """
 
 from __future__ import annotations
@@ -41,8 +43,25 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--engine", choices=ENGINES, default="native", help="solver (default native); both cross-checks with Storm")
     parser.add_argument("--const", metavar="N=V,...", default="", help="constant values in PRISM's syntax, e.g. delta=0.05,K=2")
+    parser.add_argument("--precision", metavar="E", type=_positive, default=None,
+                        help="certified precision of the native values (default 1e-6), relative unless --absolute")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--relative", dest="relative", action="store_const", const=True, default=None,
+                      help="the precision is relative to each value (default), as Storm's and PRISM's")
+    mode.add_argument("--absolute", dest="relative", action="store_const", const=False,
+                      help="the precision is an absolute bound on each value's error")
     parser.add_argument("--json", action="store_true", help="print JSON (one object; a list for a properties file)")
     parser.set_defaults(run=run)
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
 
 
 def parse_constants(text: str) -> dict[str, object]:
@@ -75,13 +94,15 @@ def run(args: argparse.Namespace) -> int:
     """Run ``check``; 1 when a Storm cross-check disagrees, else 0."""
     constants = parse_constants(args.const)
     if _is_file(args.prop):
-        results = check_file(args.model, args.prop, engine=args.engine, constants=constants)
+        results = check_file(args.model, args.prop, engine=args.engine, constants=constants,
+                             precision=args.precision, relative=args.relative)
         if args.json:
             print(json.dumps([{"model": str(args.model), **_json(r)} for r in results]))
         else:
             print(_table(str(args.model), results))
     else:
-        results = [check(args.model, args.prop, engine=args.engine, constants=constants)]
+        results = [check(args.model, args.prop, engine=args.engine, constants=constants,
+                         precision=args.precision, relative=args.relative)]
         if args.json:
             print(json.dumps({"model": str(args.model), **_json(results[0])}))
         else:
@@ -97,19 +118,30 @@ def _json(result: Result) -> dict:
 
 def _table(model: str, results: list[Result]) -> str:
     base = results[0].model if results[0].product is None else results[0].product.model
-    rows = [("name", "property", "lower", "upper", "value", "storm")]
+    rows = [("name", "property", "lower", "upper", "value", "error", "storm")]
     for r in results:
         storm = "" if r.comparison is None else (
-            f"{r.comparison}: {'agree' if r.agrees else 'DISAGREE'} ({r.max_abs_diff:.1e})"
+            f"{r.comparison}: {'agree' if r.agrees else 'DISAGREE'} ({_difference(r)})"
         )
         value = "" if r.value is None else f"{r.value:.10g}"
-        rows.append((r.name or "", r.property.text, f"{r.lower:.10g}", f"{r.upper:.10g}", value, storm))
+        if r.satisfied is not None:
+            value = f"{value} ({str(r.satisfied).lower()})"
+        error = "" if r.error_bound is None else f"{r.error_bound:.1e}"
+        rows.append((r.name or "", r.property.text, f"{r.lower:.10g}", f"{r.upper:.10g}", value, error, storm))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = [f"model      {model}: {base.num_states} states, {base.num_choices} choices, {base.num_transitions} transitions"]
     lines += ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
     if any(r.converged is False for r in results):
-        lines.append("warning    value iteration stopped before meeting its tolerance for some query")
+        lines.append("warning    the solver stopped before certifying the precision for some query (see error)")
     return "\n".join(lines)
+
+
+def _difference(result: Result) -> str:
+    """The cross-check's largest difference and the tolerance it was held to."""
+    tolerance = result.agreement if result.agreement is not None else AGREEMENT
+    if result.relative:
+        return f"max |native - storm| / value {result.max_rel_diff:.2e} (tolerance {tolerance:g} relative)"
+    return f"max |native - storm| {result.max_abs_diff:.2e} (tolerance {tolerance:g} absolute)"
 
 
 def _text(model: str, result: Result) -> str:
@@ -124,18 +156,28 @@ def _text(model: str, result: Result) -> str:
     ]
     if result.value is not None:
         lines.append(f"value      {result.value:.10g}   (the query's resolution)")
+    if result.satisfied is not None:
+        relation, p = result.property.bound
+        sure = "" if result.certain else "; within the error bound of the threshold: not certain"
+        lines.append(f"satisfied  {str(result.satisfied).lower()}   (value {relation} {p:g} at the initial state; "
+                     f"{int(result.satisfying.sum())} of {len(result.satisfying)} states satisfy it{sure})")
+    mode = "relative" if result.relative else "absolute"
+    if result.error_bound is not None:
+        lines.append(f"error      <= {result.error_bound:.2e}   (certified; precision {result.precision:g} {mode})")
+    else:
+        lines.append("error      not certified (Storm's value iteration, or expected rewards)")
     if result.product is not None:
         lines.insert(2, (
             f"product    {result.states} states, {result.choices} choices, {result.transitions} transitions "
             f"(model x DFA of {result.product.dfa.num_states} states; values and policies are over these)"
         ))
     if result.converged is False:
-        lines.append("warning    value iteration stopped before meeting its tolerance")
+        lines.append("warning    the solver stopped before certifying the precision (max iterations)")
     if result.comparison is not None:
-        verdict = "agree" if result.agrees else f"DISAGREE (more than {AGREEMENT:g})"
+        verdict = "agree" if result.agrees else "DISAGREE"
         lines.append(
             f"storm      {result.comparison}: lower {result.storm_lower:.10g}, upper {result.storm_upper:.10g}, "
-            f"max |native - storm| {result.max_abs_diff:.2e}: {verdict}"
+            f"{_difference(result)}: {verdict}"
         )
     lines.append(f"time       {seconds}")
     return "\n".join(lines)

@@ -55,6 +55,15 @@ def _segmented_argsort(key: np.ndarray, lens: np.ndarray) -> np.ndarray:
     return out
 
 
+def _gap_met(low, high, precision, relative, complement, floor) -> bool:
+    """Vectorised :func:`bmdp_mc.solvers._kernels.gap_met` on the brackets of the given states."""
+    if relative:
+        allowed = 2.0 * precision * ((1.0 - high) if complement else low)
+    else:
+        allowed = np.full(len(low), 2.0 * precision)
+    return bool(np.all(high - low <= np.maximum(allowed, floor * high)))
+
+
 class Bellman:
     """The operator restricted to a set of choices (those of the states still to be computed).
 
@@ -176,6 +185,31 @@ class Bellman:
             if not bounded and change <= tolerance:
                 return it, True, q
         return it, bounded, q
+
+    def run_interval(self, upper: "Bellman", low: np.ndarray, high: np.ndarray, states: np.ndarray, *, limit: int,
+                     precision: float, relative: bool, complement: bool, floor: float) -> tuple[int, bool]:
+        """Interval iteration: iterate ``low`` (from below, with this operator's stored orders) and ``high``
+        (from above, with ``upper``'s: the same operator on other vectors) in place until every state's
+        bracket meets the precision (see :func:`bmdp_mc.solvers._kernels.gap_met`) or ``limit`` iterations.
+
+        Gauss-Seidel in the compiled kernels, Jacobi in the numpy path. Returns (iterations, converged)."""
+        if self.kernels is not None:
+            q = np.zeros(self.mf)
+            it, conv = self.kernels.run_interval(
+                states, self.co, self.bo, *self._sorted_arrays(), *upper._sorted_arrays(), self.rem, low, high, q,
+                self.maximize, self.nature_max, limit, precision, relative, complement, floor)
+            self._stale = upper._stale = True
+            return int(it), bool(conv)
+        it = 0
+        self.sort_all(low)
+        upper.sort_all(high)
+        while not _gap_met(low[states], high[states], precision, relative, complement, floor):
+            if it >= limit:
+                return it, False
+            low[states] = self.apply(low)[1]
+            high[states] = upper.apply(high)[1]
+            it += 1
+        return it, True
 
     def image(self, u: np.ndarray, states: np.ndarray) -> np.ndarray:
         """``T(u)`` on the local states (one Jacobi application; ``u`` is not changed)."""

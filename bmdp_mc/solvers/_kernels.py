@@ -24,7 +24,8 @@ __all__ = ["THRESHOLD", "enabled", "compiled", "for_size", "select"]
 THRESHOLD = 100_000
 
 _compiled: SimpleNamespace | None = None
-_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "distributions", "attractor", "almost_sure")
+_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "gap_met", "run_interval", "distributions", "attractor",
+          "almost_sure")
 
 
 def enabled() -> bool:
@@ -164,6 +165,44 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
         if not bounded and change <= tolerance:
             return it, True
     return it, bounded
+
+
+def gap_met(states, low, high, precision, relative, complement, floor):
+    """Whether every state's bracket ``[low, high]`` has midpoint error ``(high - low) / 2`` within the precision:
+    ``precision * ref`` with ``ref`` the bracket's end nearest 0 of the reported quantity (``low`` for the
+    probability, ``1 - high`` for its complement), or ``precision`` when not ``relative``; never below ``floor``
+    times ``high`` (floating-point rounding)."""
+    for i in range(len(states)):
+        s = states[i]
+        gap = high[s] - low[s]
+        if relative:
+            ref = 1.0 - high[s] if complement else low[s]
+            allowed = 2.0 * precision * ref
+        else:
+            allowed = 2.0 * precision
+        allowed = max(allowed, floor * high[s])
+        if not gap <= allowed:
+            return False
+    return True
+
+
+def run_interval(states, co, bo, succ_l, lo_l, gap_l, perm_l, succ_u, lo_u, gap_u, perm_u, rem, low, high, q,
+                 maximize, descending, limit, precision, relative, complement, floor):
+    """Interval iteration: Gauss-Seidel sweeps of ``low`` (from below) and ``high`` (from above, a vector with
+    ``T(high) <= high``), each with its own stored orders, until :func:`gap_met` or ``limit`` sweeps.
+
+    Returns (sweeps done, converged)."""
+    out = np.empty(len(states))
+    it = 0
+    if gap_met(states, low, high, precision, relative, complement, floor):
+        return it, True
+    while it < limit:
+        sweep(states, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, out, q, maximize, descending, True)
+        sweep(states, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, out, q, maximize, descending, True)
+        it += 1
+        if gap_met(states, low, high, precision, relative, complement, floor):
+            return it, True
+    return it, False
 
 
 def distributions(bo, succ_s, lo_s, gap_s, perm, rem, pdata):

@@ -50,13 +50,22 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from ..imdp import IMDP
 from . import _kernels
 from ._bellman import Bellman
 from ._graph import Graph, ranges
 
-__all__ = ["ReachabilitySolution", "solve_reachability", "solve_interval"]
+__all__ = ["DEFAULT_PRECISION", "ReachabilitySolution", "resolve_precision", "solve_reachability", "solve_interval",
+           "solve_next"]
+
+
+#: Default precision of unbounded values: relative, as Storm's and PRISM's default.
+DEFAULT_PRECISION = 1e-6
+#: Brackets narrower than this many times their upper end count as met (floating-point rounding: about 9 ulp).
+ROUNDING = 2e-15
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,16 +74,19 @@ class ReachabilitySolution:
 
     Attributes
     ----------
-    values : (n,) probability per state.
+    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]``.
     policy : (n,) local choice index (``0..k_s-1``) per state: an optimal memoryless policy attaining ``values``
         (for step-bounded properties: the optimal first decision with all ``steps`` to go).
-    iterations : Bellman iterations performed.
-    converged : the stopping rule was met (always True for step-bounded properties).
+    iterations : Bellman iterations performed (one iteration updates both ends of the bracket).
+    converged : the bracket met the precision at every state (always True for step-bounded properties).
     seconds : wall-clock time of the whole solve, precomputation included.
-    error_bound : a proven bound on ``|values - exact value|`` at every state (up to floating-point rounding):
-        ``values`` are a lower bound and ``values + error_bound`` an upper bound, certified by checking that
-        this upper vector ``U`` satisfies ``T(U) <= U``; ``inf`` where no certificate was found, 0 for
-        step-bounded properties and wherever the qualitative precomputation decides everything.
+    error_bound : a proven bound on ``|values - exact value|`` over all states (up to floating-point
+        rounding): half the widest bracket; 0 for step-bounded properties and wherever the qualitative
+        precomputation decides everything.
+    below, above : (n,) the certified bracket: ``below <= exact value <= above`` at every state.
+    precision, relative : the precision asked for: when ``converged``, every state's
+        ``|values - exact| <= precision * exact`` (``relative``; of ``1 - exact`` when solved with
+        ``complement``) or ``<= precision`` (absolute).
     """
 
     values: np.ndarray
@@ -83,6 +95,16 @@ class ReachabilitySolution:
     converged: bool
     seconds: float
     error_bound: float = math.inf
+    below: np.ndarray | None = None
+    above: np.ndarray | None = None
+    precision: float = DEFAULT_PRECISION
+    relative: bool = True
+
+    def error_at(self, state: int) -> float:
+        """The certified bound on ``|values[state] - exact value|``: half the bracket there."""
+        if self.below is None or self.above is None:
+            return self.error_bound
+        return 0.5 * float(self.above[state] - self.below[state])
 
 
 def _mask(model: IMDP, mask, name: str) -> np.ndarray:
@@ -90,6 +112,20 @@ def _mask(model: IMDP, mask, name: str) -> np.ndarray:
     if arr.dtype != bool or arr.shape != (model.num_states,):
         raise ValueError(f"{name} must be a bool mask of shape ({model.num_states},), got {arr.dtype} {arr.shape}")
     return arr
+
+
+def resolve_precision(precision: float | None, relative: bool | None, *, tolerance: float | None = None,
+                      max_error: float | None = None) -> tuple[float, bool]:
+    """(precision, relative) from the keywords of :func:`solve_reachability`: ``precision`` (relative unless
+    ``relative=False``), else ``max_error`` or ``tolerance`` (absolute unless ``relative=True``), else
+    :data:`DEFAULT_PRECISION` relative."""
+    for value, default_relative in ((precision, True), (max_error, False), (tolerance, False)):
+        if value is not None:
+            value = float(value)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"precision must be a finite number > 0, got {value!r}")
+            return value, default_relative if relative is None else bool(relative)
+    return DEFAULT_PRECISION, True if relative is None else bool(relative)
 
 
 def solve_reachability(
@@ -100,10 +136,13 @@ def solve_reachability(
     steps: int | None = None,
     maximize: bool = True,
     nature: str = "min",
-    tolerance: float = 1e-10,
+    tolerance: float | None = None,
     max_iterations: int = 1_000_000,
     max_error: float | None = None,
     kernels: str = "auto",
+    precision: float | None = None,
+    relative: bool | None = None,
+    complement: bool = False,
 ) -> ReachabilitySolution:
     """Optimal probability of ``constraint U target`` (``F target`` when ``constraint`` is None).
 
@@ -116,11 +155,12 @@ def solve_reachability(
     maximize : the controller maximises (Pmax) or minimises (Pmin) the probability.
     nature : ``"min"``: nature resolves the intervals to minimise the probability; ``"max"``: to maximise it.
         For Pmax, ``"min"`` is Storm's ROBUST and ``"max"`` its COOPERATIVE; for Pmin the other way round.
-    tolerance : stop when no state's value changes by more than this in one iteration (unbounded only).
-    max_iterations : give up (``converged=False``) after this many iterations.
-    max_error : if given (unbounded only), keep iterating with ever smaller tolerance until the values are
-        *proven* within ``max_error`` of the exact value (``error_bound <= max_error``), or ``max_iterations``.
-        Without it, the solver stops by ``tolerance`` alone and only tries a cheap certificate.
+    precision : certified error of every unbounded value: ``|values - exact| <= precision * exact`` when
+        ``relative`` (the default, with precision :data:`DEFAULT_PRECISION`), else ``<= precision``.
+    relative : relative (default) or absolute precision.
+    complement : the precision applies to ``1 - value`` (for ``G``, ``W``, ``R`` by duality).
+    tolerance, max_error : older spellings of an absolute ``precision`` (used when ``precision`` is not given).
+    max_iterations : give up (``converged=False``, the bracket still certified) after this many iterations.
     kernels : ``"auto"`` (compiled numba kernels for models from :data:`~bmdp_mc.solvers._kernels.THRESHOLD`
         transitions when numba is installed), ``"numba"`` (compiled whenever numba is installed: for
         repeated solves in one process, once loaded) or ``"numpy"``.
@@ -130,6 +170,7 @@ def solve_reachability(
         raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
     if steps is not None and (int(steps) != steps or steps < 0):
         raise ValueError(f"steps must be a non-negative integer or None, got {steps!r}")
+    precision, relative = resolve_precision(precision, relative, tolerance=tolerance, max_error=max_error)
     n = model.num_states
     target = _mask(model, target, "target")
     constraint = np.ones(n, dtype=bool) if constraint is None else _mask(model, constraint, "constraint")
@@ -150,25 +191,57 @@ def solve_reachability(
 
     F = np.flatnonzero(free)
     bell = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
-    iterations, converged, bound = 0, True, 0.0
+    iterations, converged = 0, True
     q = np.zeros(0)
+    below, above = v, v
     if len(F):
-        limit = steps if steps is not None else max_iterations
-        iterations, converged, q = bell.run(v, F, limit=limit, tolerance=tolerance, bounded=steps is not None)
-        if steps is None:
-            if converged:
-                bound, iterations = _certify(bell, v, F, tolerance, iterations, max_iterations, max_error)
-            else:
-                bound = math.inf
+        if steps is not None:
+            iterations, converged, q = bell.run(v, F, limit=steps, tolerance=0.0, bounded=True)
+            below = above = v
+        else:
+            upper = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
+            below, above = v, v.copy()
+            above[F] = 1.0  # T(1) <= 1: a sound start from above
+            iterations, converged = _interval_iteration(
+                model, bell, upper, below, above, F, precision=precision, relative=relative,
+                complement=complement, max_iterations=max_iterations)
+            np.minimum(below, above, out=below)  # rounding can cross them at a state decided to the last bit
+            v = below + 0.5 * (above - below)
             q = bell.evaluate(v)  # choice values at the final vector, for the policy
 
     policy = _policy(model, graph, bell, F, q, v, target, candidates, positive, one, one_witness,
-                     maximize=maximize, nature_max=nature_max, tolerance=tolerance, bounded=steps is not None)
+                     maximize=maximize, nature_max=nature_max, tolerance=min(precision, 1e-6), bounded=steps is not None)
     np.clip(v, 0.0, 1.0, out=v)  # lower bounds summing to 1 + rounding could push a value past 1
+    bound = 0.5 * float(np.max(above[F] - below[F])) if len(F) and steps is None else 0.0
     return ReachabilitySolution(
         values=v, policy=policy, iterations=iterations, converged=converged, seconds=time.perf_counter() - started,
-        error_bound=bound,
+        error_bound=bound, below=np.clip(below, 0.0, 1.0), above=np.clip(above, 0.0, 1.0),
+        precision=precision, relative=relative,
     )
+
+
+def solve_next(model: IMDP, target: np.ndarray, *, maximize: bool = True, nature: str = "min",
+               kernels: str = "auto") -> ReachabilitySolution:
+    """Optimal probability of ``X target``: the next state satisfies ``target`` (one exact Bellman step from
+    the indicator of ``target`` at every state; ``error_bound`` 0)."""
+    started = time.perf_counter()
+    if nature not in ("min", "max"):
+        raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
+    target = _mask(model, target, "target")
+    kernels = _kernels.select(kernels, model.num_transitions)
+    graph = Graph(model, kernels)
+    everything = np.arange(model.num_states)
+    bell = _restrict(model, graph, everything, nature_max=nature == "max", maximize=maximize, kernels=kernels)
+    indicator = target.astype(np.float64)
+    bell.sort_all(indicator)
+    q = bell.evaluate(indicator)
+    best = bell.state_values(q)
+    rep = np.repeat(np.arange(model.num_states), np.diff(bell.co))
+    sign = 1.0 if maximize else -1.0
+    policy = _argext(sign * q, bell.co, sign * best, rep)
+    values = np.clip(best, 0.0, 1.0)
+    return ReachabilitySolution(values=values, policy=policy, iterations=1, converged=True,
+                                seconds=time.perf_counter() - started, error_bound=0.0, below=values, above=values)
 
 
 def solve_interval(model: IMDP, target: np.ndarray, **kwargs) -> tuple[ReachabilitySolution, ReachabilitySolution]:
@@ -202,33 +275,82 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
     return bell
 
 
-def _certify(bell: Bellman, v: np.ndarray, F: np.ndarray, tolerance: float, iterations: int,
-             max_iterations: int, max_error: float | None) -> tuple[float, int]:
-    """A sound error bound for the lower vector ``v`` (the check of optimistic value iteration).
+def _interval_iteration(model: IMDP, bell: Bellman, upper: Bellman, below: np.ndarray, above: np.ndarray,
+                        F: np.ndarray, *, precision: float, relative: bool, complement: bool,
+                        max_iterations: int) -> tuple[int, bool]:
+    """Narrow the bracket ``below <= value <= above`` on ``F`` in place until it meets the precision.
 
-    ``v`` comes from value iteration from below, so ``v <= value``. The value is the least fixed point of the
-    Bellman operator ``T`` (with the qualitatively decided states fixed), hence below every ``U`` with
-    ``T(U) <= U`` (Knaster-Tarski), end components or not. Tries ``U = min(v + delta, 1)`` for ``delta`` =
-    2, 20, 200, ... times the tolerance, up to ``max_error`` (default: 200 times the tolerance). With
-    ``max_error`` given and no such ``U`` found, iterates further with a tenth of the tolerance and tries
-    again, until ``max_iterations``. Returns (bound or inf, iterations).
+    ``below`` rises by value iteration from below, ``above`` falls by value iteration from a vector with
+    ``T(above) <= above`` (every iterate keeps that property, so it stays above the least fixed point, the
+    value). Where end components let ``above`` stall at a larger fixed point, or it falls slowly, a
+    candidate is tried after each round on the stalled states: the limit of ``below`` extrapolated from its
+    last two increments (a geometric tail), raised by a small fraction of the precision, made constant
+    (its maximum) on every strongly connected set of stalled states, and capped by ``above``; it replaces
+    ``above`` only if ``T(candidate) <= candidate`` (Knaster-Tarski: then it is above the least fixed point
+    too). Returns (iterations, converged).
     """
-    slack = 4 * np.finfo(float).eps
-    limit = max_error if max_error is not None else 200 * max(tolerance, 1e-15)
+    iterations, chunk = 0, 64
+    args = dict(precision=precision, relative=relative, complement=complement, floor=ROUNDING)
     while True:
-        base = v[F]
-        delta = 2 * max(tolerance, 1e-15)
-        while delta <= limit * (1 + 1e-9):
-            u = v.copy()
-            u[F] = np.minimum(base + delta, 1.0)
-            if np.all(bell.image(u, F) <= u[F] + slack):
-                return float(np.max(u[F] - base)), iterations
-            delta *= 10
-        if max_error is None or iterations >= max_iterations or tolerance < 1e-16:
-            return math.inf, iterations
-        tolerance /= 10
-        more, _, _ = bell.run(v, F, limit=max_iterations - iterations, tolerance=tolerance, bounded=False)
-        iterations += more
+        before = above[F].copy()
+        it, converged = bell.run_interval(upper, below, above, F, limit=min(chunk, max_iterations - iterations), **args)
+        iterations += it
+        if converged or iterations >= max_iterations:
+            return iterations, converged
+        # two more sweeps: the last two increments of ``below`` extrapolate its geometric tail
+        steps = [below[F].copy()]
+        for _ in range(2):
+            it, converged = bell.run_interval(upper, below, above, F, limit=1, **args)
+            iterations += it
+            if converged:
+                return iterations, converged
+            steps.append(below[F].copy())
+        d1, d2 = steps[1] - steps[0], steps[2] - steps[1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.clip(np.where(d1 > 0, d2 / d1, 0.0), 0.0, 1.0 - 1e-12)
+        guess = steps[2] + d2 * r / (1.0 - r)
+        _try_candidate(model, upper, below, above, F, before, guess, precision=precision, relative=relative,
+                       complement=complement)
+        chunk = min(2 * chunk, 4096)
+
+
+def _try_candidate(model: IMDP, upper: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray,
+                   before: np.ndarray, guess: np.ndarray, *, precision: float, relative: bool,
+                   complement: bool) -> bool:
+    """Replace ``above`` by a smaller certified upper vector where it stalls (see :func:`_interval_iteration`)."""
+    lo, hi = below[F], above[F]
+    gap = hi - lo
+    stalled = (before - hi) <= 0.01 * gap
+    stalled &= gap > 0
+    if not stalled.any():
+        return False
+    scale = precision * (((1.0 - lo) if complement else lo) if relative else np.ones(len(lo)))
+    local = np.full(model.num_states, -1, dtype=np.int64)
+    S = F[stalled]
+    local[S] = np.arange(len(S))
+    # edges between stalled states along any branch that can carry mass
+    co, bo = model.choice_offsets, model.branch_offsets
+    choices = ranges(co[S], co[S + 1] - co[S])
+    lens = bo[choices + 1] - bo[choices]
+    branches = ranges(bo[choices], lens)
+    src = np.repeat(np.repeat(np.arange(len(S)), co[S + 1] - co[S]), lens)
+    dst = local[model.successors[branches]]
+    keep = (dst >= 0) & (model.upper[branches] > 0)
+    graph = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(len(S), len(S)))
+    _, comp = connected_components(graph, directed=True, connection="strong")
+    for fraction in (1e-6, 1e-3, 0.1):  # the smallest raise that verifies: well inside the precision
+        raised = np.maximum(guess[stalled], lo[stalled]) + fraction * scale[stalled]
+        top = np.full(comp.max() + 1, -np.inf)
+        np.maximum.at(top, comp, raised)
+        cand = hi.copy()
+        cand[stalled] = np.minimum(hi[stalled], top[comp])
+        w = above.copy()
+        w[F] = cand
+        image = upper.image(w, F)
+        if np.all(image <= cand * (1.0 + 4 * np.finfo(float).eps)):
+            above[F] = cand
+            return True
+    return False
 
 
 def _first_per_state(states: np.ndarray, choices: np.ndarray, out: np.ndarray) -> None:

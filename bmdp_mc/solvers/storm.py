@@ -150,9 +150,13 @@ def storm_interval(
     maximize: bool = True,
     precision: float = DEFAULT_PRECISION,
     with_policy: bool = True,
+    relative: bool = False,
+    next_step: bool = False,
 ) -> tuple[tuple[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray | None]]:
-    """Both resolutions of :func:`storm_reachability` (nature ``"min"`` then ``"max"``) on one Storm model."""
-    solver = _StormQuery(model, target, constraint, steps, maximize, precision)
+    """Both resolutions of :func:`storm_reachability` (nature ``"min"`` then ``"max"``) on one Storm model;
+    ``relative``: Storm's relative stopping criterion; ``next_step``: ``X target`` instead of the until."""
+    solver = _StormQuery(model, target, constraint, steps, maximize, precision, relative=relative,
+                         next_step=next_step)
     return solver.solve("min", with_policy=with_policy), solver.solve("max", with_policy=with_policy)
 
 
@@ -166,8 +170,12 @@ def cross_check(
     native: tuple[np.ndarray, np.ndarray] | None = None,
     fallback_steps: int = FALLBACK_STEPS,
     precision: float = DEFAULT_PRECISION,
+    relative: bool = False,
+    next_step: bool = False,
 ) -> CrossCheck:
     """Compare the native solver with Storm on the query, or on ``F<=fallback_steps`` where Storm cannot.
+
+    ``precision`` and ``relative`` are Storm's stopping criterion; ``next_step`` compares ``X target``.
 
     The query itself is compared when it is step-bounded or the model is graph-preserving; otherwise the
     same query bounded to ``fallback_steps`` steps. ``native`` may pass the native (nature-min,
@@ -175,17 +183,18 @@ def cross_check(
     """
     from .ivi import solve_interval
 
-    compared = steps if steps is not None or model.is_graph_preserving else fallback_steps
+    compared = steps if steps is not None or model.is_graph_preserving or next_step else fallback_steps
     start = time.perf_counter()
     if native is None or compared != steps:
         low, high = solve_interval(model, target, constraint=constraint, steps=compared, maximize=maximize)
         native = (low.values, high.values)
     solved = time.perf_counter()
     (storm_low, _), (storm_high, _) = storm_interval(
-        model, target, constraint=constraint, steps=compared, maximize=maximize, precision=precision, with_policy=False
+        model, target, constraint=constraint, steps=compared, maximize=maximize, precision=precision, with_policy=False,
+        relative=relative, next_step=next_step,
     )
     return CrossCheck(
-        comparison="unbounded" if compared is None else f"bounded k={compared}",
+        comparison="next" if next_step else "unbounded" if compared is None else f"bounded k={compared}",
         steps=compared,
         native_lower=np.asarray(native[0], dtype=float),
         native_upper=np.asarray(native[1], dtype=float),
@@ -200,8 +209,8 @@ class _StormQuery:
     """One reachability query on one Storm model, solvable under either resolution of nature."""
 
     def __init__(self, model: IMDP, target, constraint, steps: int | None, maximize: bool, precision: float,
-                 rewards: Rewards | None = None):
-        if steps is None and not model.is_graph_preserving:
+                 rewards: Rewards | None = None, *, relative: bool = False, next_step: bool = False):
+        if steps is None and not model.is_graph_preserving and not next_step:
             zeros = int(np.count_nonzero((model.lower == 0.0) & (model.upper > 0.0)))
             what, bounded = ("reachability rewards", "C<=k") if rewards is not None else ("reachability", "F<=k")
             raise StormUnsupportedError(
@@ -209,14 +218,17 @@ class _StormQuery:
                 f"bound (the model is not graph-preserving); use the native engine, or both (which compares {bounded})"
             )
         sp = import_stormpy()
-        self.sp, self.num_states, self.maximize, self.steps = sp, model.num_states, maximize, steps
+        self.sp, self.num_states, self.maximize = sp, model.num_states, maximize
+        self.steps = 1 if next_step else steps
         labels = {_TARGET: np.asarray(target, dtype=bool)}
         if constraint is not None:
             labels[_CONSTRAINT] = np.asarray(constraint, dtype=bool)
         self.model = to_storm(model, labels=labels)
         opt = "max" if maximize else "min"
         bound = "" if steps is None else f"<={int(steps)}"
-        if rewards is None:
+        if next_step:
+            text = f'P{opt}=? [X "{_TARGET}"]'
+        elif rewards is None:
             left = "true" if constraint is None else f'"{_CONSTRAINT}"'
             text = f'P{opt}=? [{left} U{bound} "{_TARGET}"]'
         else:
@@ -228,7 +240,7 @@ class _StormQuery:
         minmax = self.environment.solver().min_max()
         minmax.method = sp.developer.MinMaxMethod.VALUE_ITERATION
         minmax.precision = sp.Rational(precision)
-        minmax.relative_termination_criterion = False
+        minmax.relative_termination_criterion = relative
 
     def solve(self, nature: str, *, with_policy: bool) -> tuple[np.ndarray, np.ndarray | None]:
         if nature not in ("min", "max"):
