@@ -427,7 +427,7 @@ def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels, p
     extra["error_bound"] = None  # expected rewards: value iteration with a stopping threshold, not certified
     if engine == "both":
         compared = cross_check_reward(model, rewards, target, **query, native=(low[0], high[0]))
-        extra.update(_comparison(compared, model.initial, seconds))
+        extra.update(_comparison(compared, model.initial, seconds, reward=True))
         extra["agreement"] = max(AGREEMENT, 2 * precision)
     result = _result(prop, engine, model, low, high, seconds, product, extra)
     return dataclasses.replace(result, precision=precision, relative=relative)
@@ -464,34 +464,45 @@ def _reward_structure(model: IMDP, prop: Property):
     return model.rewards[prop.reward]
 
 
-def _comparison(compared, initial: int, seconds: dict[str, float], *, dual: bool = False) -> dict:
+def _comparison(compared, initial: int, seconds: dict[str, float], *, dual: bool = False,
+                reward: bool = False) -> dict:
     """The cross-check's fields of :class:`Result`; with ``dual`` the compared values are those of the negated
-    until, so the query's are one minus them (nature's resolutions swapped)."""
+    until, so the query's are one minus them (nature's resolutions swapped). Probabilities are compared
+    relative to their size, however small; expected rewards (``reward``), which neither solver certifies,
+    relative to ``max(|value|, 1e-3 * largest finite value)``, so that Storm's residual on a value of 0 is
+    not a disagreement."""
     seconds["storm"] = compared.storm_seconds
     if compared.native_seconds:
         seconds["solve_compared"] = compared.native_seconds
     native, storm = (compared.native_lower, compared.native_upper), (compared.storm_lower, compared.storm_upper)
     if dual:
         native, storm = (1.0 - native[1], 1.0 - native[0]), (1.0 - storm[1], 1.0 - storm[0])
+    floor = 1e-3 * _scale(*native, *storm) if reward else 0.0
     return dict(
         storm_lower=float(storm[0][initial]),
         storm_upper=float(storm[1][initial]),
         max_abs_diff=max(_diff(native[0], storm[0]), _diff(native[1], storm[1])),
-        max_rel_diff=max(_diff(native[0], storm[0], True), _diff(native[1], storm[1], True)),
+        max_rel_diff=max(_diff(native[0], storm[0], True, floor), _diff(native[1], storm[1], True, floor)),
         comparison=compared.comparison,
     )
 
 
-def _diff(a: np.ndarray, b: np.ndarray, relative: bool = False) -> float:
-    """Largest ``|a - b|`` (relative: divided by ``max(|a|, |b|)``) over the states; equal values (infinities
-    too) differ by 0."""
+def _diff(a: np.ndarray, b: np.ndarray, relative: bool = False, floor: float = 0.0) -> float:
+    """Largest ``|a - b|`` (relative: divided by ``max(|a|, |b|, floor)``) over the states; equal values
+    (infinities too) differ by 0."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     same = a == b
     with np.errstate(invalid="ignore", divide="ignore"):
         d = np.abs(a - b)
         if relative:
-            d = d / np.maximum(np.abs(a), np.abs(b))
+            d = d / np.maximum(np.maximum(np.abs(a), np.abs(b)), floor)
         return float(np.max(np.where(same, 0.0, d), initial=0.0))
+
+
+def _scale(*arrays: np.ndarray) -> float:
+    """The largest finite magnitude among the arrays (0 if none)."""
+    finite = [np.abs(x[np.isfinite(x)]) for x in map(np.asarray, arrays)]
+    return max((float(f.max()) for f in finite if len(f)), default=0.0)
 
 
 def _result(prop, engine, solved: IMDP, low, high, seconds, product, extra) -> Result:

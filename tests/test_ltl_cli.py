@@ -75,3 +75,14 @@ def test_console_entry_point_runs_as_module():
                           capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["states"] == 1
+
+
+def test_prism_precedence_warning_names_both_readings(capsys):
+    """bmdp_mc's own syntax keeps its reading; a formula PRISM reads otherwise gets a warning, not a refusal."""
+    assert main(["dfa", "F a & F b"]) == 0
+    captured = capsys.readouterr()
+    assert "(F a) & (F b) in bmdp_mc" in captured.err and "F (a & (F b))" in captured.err
+    assert captured.out.splitlines()[0] == "formula       F a & F b"
+    assert to_dfa("F a & F b").num_states == 4  # both a and b eventually: bmdp_mc's reading
+    assert main(["dfa", "(F a) & (F b)"]) == 0
+    assert capsys.readouterr().err == ""

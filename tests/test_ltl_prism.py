@@ -367,11 +367,9 @@ def b_before_a(tmp_path):
     return path
 
 
-def test_property_parser_refuses_ambiguous_ltl():
-    with pytest.raises(PropertyError) as info:
-        parse_property('Pmax=? [F "a" & F "b"]')
-    assert str(info.value) == (
-        "property 'Pmax=? [F \"a\" & F \"b\"]': " + prism_ambiguity('F "a" & F "b"'))
+def test_property_parser_reads_ltl_the_prism_way():
+    prop = parse_property('Pmax=? [F "a" & F "b"]')
+    assert prop.kind == "ltl" and prop.path == 'F "a" & F "b"'
     assert parse_property('Pmax=? [(F "a") & (F "b")]').kind == "ltl"
     assert parse_property('Pmax=? [F ("a" & (F "b"))]').kind == "ltl"
     assert parse_property(f"Pmax=? [{PHI_G}]").kind == "ltl"
@@ -380,11 +378,13 @@ def test_property_parser_refuses_ambiguous_ltl():
         parse_property('Pmax=? ["a" U "b" U X "c"]')
 
 
-def test_cli_check_exits_2_on_ambiguous_property(b_before_a, capsys):
-    assert cli.main(["check", str(b_before_a), 'Pmax=? [F "a" & F "b"]']) == 2
-    out, err = capsys.readouterr()
-    assert "reads as (F \"a\") & (F \"b\") in bmdp_mc but as F (\"a\" & (F \"b\")) in Storm" in err
-    assert "add parentheses" in err and out == ""
+def test_cli_check_reads_the_bare_text_as_prism_and_storm_do(b_before_a, capsys):
+    """No refusal: 'F "a" & F "b"' is F ("a" & (F "b")), the value Storm gives the same text (0 here, where
+    the PRISM-unaware reading (F "a") & (F "b") would give 1)."""
+    assert cli.main(["check", str(b_before_a), 'Pmax=? [F "a" & F "b"]', "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["lower"] == data["upper"] == 0.0
+    assert storm_value(b_before_a, 'F "a" & F "b"') == 0.0
 
 
 @pytest.mark.parametrize("path, value", [('(F "a") & (F "b")', 1.0), ('F ("a" & (F "b"))', 0.0)])

@@ -143,7 +143,7 @@ def test_parse_constants_follows_prisms_syntax():
     ],
 )
 def test_prism_interval_spellings(prop, value):
-    result = bmdp_mc.check(ROBOT, prop, constants=EPS, engine="both")
+    result = bmdp_mc.check(ROBOT, prop, constants=EPS, engine="both", precision=1e-10)
     assert result.value == pytest.approx(value, abs=1e-8)
     spelled = parse_property(prop)
     assert result.value == (result.lower if spelled.nature == "min" else result.upper)
@@ -163,8 +163,8 @@ def test_spellings_are_the_resolutions_of_pmax_and_pmin():
 def test_interval_dtmc_pmax_pmin_are_natures():
     # F "done": nature max v1 = 0.3 v0 + 0.5, v0 = 0.6 v1 + 0.4 * 0.7 -> v0 = 29/41;
     #           nature min v1 = 0.3 v0 + 0.3, v0 = 0.6 v1 + 0.4 * 0.5 -> v0 = 19/41
-    assert bmdp_mc.check(CHAIN, 'Pmax=? [F "done"]').value == pytest.approx(29 / 41, abs=1e-9)
-    assert bmdp_mc.check(CHAIN, 'Pmin=? [F s=3]').value == pytest.approx(19 / 41, abs=1e-9)
+    assert bmdp_mc.check(CHAIN, 'Pmax=? [F "done"]', precision=1e-11).value == pytest.approx(29 / 41, abs=1e-9)
+    assert bmdp_mc.check(CHAIN, 'Pmin=? [F s=3]', precision=1e-11).value == pytest.approx(19 / 41, abs=1e-9)
     bare = bmdp_mc.check(CHAIN, 'P=? [F "done"]', engine="both")
     assert bare.value is None and (bare.lower, bare.upper) == (pytest.approx(19 / 41), pytest.approx(29 / 41))
     assert bare.agrees
@@ -197,7 +197,7 @@ EXPECTED = {  # the values of interval_robot.props with eps = 0.1, worked out by
 
 
 def test_props_file_through_the_api():
-    results = check_file(ROBOT, ROBOT_PROPS, constants=EPS, engine="both")
+    results = check_file(ROBOT, ROBOT_PROPS, constants=EPS, engine="both", precision=1e-10)
     assert [r.name for r in results] == list(EXPECTED)
     for r in results:
         expected = EXPECTED[r.name]
@@ -245,7 +245,7 @@ def test_props_file_items():
         ("const int k = 1.5;\nP=? [F true]", "declared int"),
         ('Pmax=? [F "a"\n', "props:1: .*close the query"),
         ("// nothing\n", "has no query"),
-        ('P>=0.5 [F "a"]', "only numerical queries"),
+        ('P>=0.5 [F "a"', "no closing"),
         ('label "x" = ;\nP=? [F "x"]', "props:1: .*expected a value"),
     ],
 )

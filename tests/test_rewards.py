@@ -375,7 +375,9 @@ def test_cosafe_ltl_rewards_through_the_product(prop, lower, upper):
     assert result.comparison == "unbounded" and result.agrees
 
 
-def test_cosafe_reward_refuses_precedence_ambiguity():
-    # PRISM reads X F "target"|"home" as X F ("target"|"home"), bmdp_mc's LTL as (X F "target") | "home"
-    with pytest.raises(PropertyError, match="add parentheses"):
-        bmdp_mc.check(ROBOT, 'R{"steps"}minmin=? [ X F "target"|"home" ]', constants={"eps": 0.1})
+def test_cosafe_reward_reads_the_prism_way():
+    # PRISM reads X F "target"|"home" as X F ("target"|"home") (bmdp_mc's LTL: (X F "target") | "home"):
+    # check takes PRISM's reading, as in PRISM's own verify/imdps/robot.prism.props
+    bare = bmdp_mc.check(ROBOT, 'R{"steps"}minmin=? [ X F "target"|"home" ]', constants={"eps": 0.1})
+    explicit = bmdp_mc.check(ROBOT, 'R{"steps"}minmin=? [ X (F ("target"|"home")) ]', constants={"eps": 0.1})
+    assert (bare.lower, bare.upper) == (explicit.lower, explicit.upper)

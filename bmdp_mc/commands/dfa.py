@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
-from ..ltl import parse, to_dfa
+from ..ltl import parse, precedence_warning, to_dfa
 from ..ltl.dfa import DEFAULT_MAX_STATES
 from .argtypes import positive_int
 
@@ -30,6 +31,9 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the DFA of ``args.formula`` as a table, JSON or dot."""
     formula = parse(args.formula)
+    warning = precedence_warning(args.formula)
+    if warning is not None:
+        print(f"bmdp-mc dfa: {warning}", file=sys.stderr)
     dfa = to_dfa(formula, max_states=args.max_dfa_states)
     if args.json:
         print(json.dumps(dfa.as_dict()))

@@ -15,6 +15,6 @@ from .ast import Formula
 from .dfa import DFA, to_dfa
 from .nnf import normalise
 from .parser import parse
-from .prism import prism_ambiguity
+from .prism import precedence_warning, prism_ambiguity
 
-__all__ = ["parse", "to_dfa", "normalise", "prism_ambiguity", "Formula", "DFA"]
+__all__ = ["parse", "to_dfa", "normalise", "prism_ambiguity", "precedence_warning", "Formula", "DFA"]

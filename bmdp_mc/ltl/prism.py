@@ -26,7 +26,7 @@ from ..errors import LTLSyntaxError
 from .ast import Const, Formula, Iff, Implies, Not, Prop, _Binary, _NAry, _Unary
 from .parser import _build, parse, parse_tree
 
-__all__ = ["prism_ambiguity", "explicit"]
+__all__ = ["prism_ambiguity", "precedence_warning", "explicit"]
 
 _QUOTED = re.compile(r'"([A-Za-z_][A-Za-z0-9_]*)"')
 #: Rules of the PRISM grammar that are boolean operators (PRISM wants parentheses around X F G there).
@@ -74,6 +74,18 @@ def prism_ambiguity(text: str) -> str | None:
                   else str(prism_error))
         return f"{head} but is a syntax error with PRISM's precedence ({reason}); add parentheses"
     return f"{head} but as {show(prism)} {_readers(tree)}; add parentheses"
+
+
+def precedence_warning(text: str) -> str | None:
+    """A one-line warning for formulas in bmdp_mc's own LTL syntax (``dfa``, ``plan --spec``) that PRISM's
+    precedence reads differently, naming both readings; ``None`` when both read the same formula.
+
+    The formula is still read bmdp_mc's way; the warning only tells a user who wrote it PRISM's way.
+    """
+    why = prism_ambiguity(text)
+    if why is None:
+        return None
+    return f"warning: {why.removesuffix('; add parentheses')}; bmdp_mc's reading is used (add parentheses to silence this)"
 
 
 def _readers(tree: lark.Tree) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._graph import ranges
+from ._kernels import UNDERFLOW
 
 __all__ = ["Bellman"]
 
@@ -61,7 +62,7 @@ def _gap_met(low, high, precision, relative, complement, floor) -> bool:
         allowed = 2.0 * precision * ((1.0 - high) if complement else low)
     else:
         allowed = np.full(len(low), 2.0 * precision)
-    return bool(np.all(high - low <= np.maximum(allowed, floor * high)))
+    return bool(np.all(high - low <= np.maximum(np.maximum(allowed, floor * high), UNDERFLOW)))
 
 
 class Bellman:

@@ -18,10 +18,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "enabled", "compiled", "for_size", "select"]
+__all__ = ["THRESHOLD", "UNDERFLOW", "enabled", "compiled", "for_size", "select"]
 
 #: Models with at least this many transitions use the compiled kernels (when numba is installed).
 THRESHOLD = 100_000
+#: Brackets narrower than this count as met whatever the precision: relative precision means nothing near
+#: double precision's underflow (1e-308), where values of long products of small probabilities end up.
+UNDERFLOW = 1e-250
 
 _compiled: SimpleNamespace | None = None
 _ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "gap_met", "run_interval", "distributions", "attractor",
@@ -171,7 +174,7 @@ def gap_met(states, low, high, precision, relative, complement, floor):
     """Whether every state's bracket ``[low, high]`` has midpoint error ``(high - low) / 2`` within the precision:
     ``precision * ref`` with ``ref`` the bracket's end nearest 0 of the reported quantity (``low`` for the
     probability, ``1 - high`` for its complement), or ``precision`` when not ``relative``; never below ``floor``
-    times ``high`` (floating-point rounding)."""
+    times ``high`` (floating-point rounding) nor below :data:`UNDERFLOW`."""
     for i in range(len(states)):
         s = states[i]
         gap = high[s] - low[s]
@@ -180,7 +183,7 @@ def gap_met(states, low, high, precision, relative, complement, floor):
             allowed = 2.0 * precision * ref
         else:
             allowed = 2.0 * precision
-        allowed = max(allowed, floor * high[s])
+        allowed = max(allowed, floor * high[s], UNDERFLOW)
         if not gap <= allowed:
             return False
     return True

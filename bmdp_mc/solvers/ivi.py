@@ -53,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..imdp import IMDP
+from ..imdp import IMDP, SUM_TOLERANCE
 from . import _kernels
 from ._bellman import Bellman
 from ._graph import Graph, ranges
@@ -74,11 +74,15 @@ class ReachabilitySolution:
 
     Attributes
     ----------
-    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]``.
+    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]`` (when not
+        ``converged``: its lower end, the value iteration from below).
     policy : (n,) local choice index (``0..k_s-1``) per state: an optimal memoryless policy attaining ``values``
         (for step-bounded properties: the optimal first decision with all ``steps`` to go).
     iterations : Bellman iterations performed (one iteration updates both ends of the bracket).
     converged : the bracket met the precision at every state (always True for step-bounded properties).
+        False when ``max_iterations`` ran out, or when both ends reached fixed points of the iteration
+        without meeting (end components the candidates of :func:`_interval_iteration` do not resolve):
+        ``error_bound`` then says how far apart they are.
     seconds : wall-clock time of the whole solve, precomputation included.
     error_bound : a proven bound on ``|values - exact value|`` over all states (up to floating-point
         rounding): half the widest bracket; 0 for step-bounded properties and wherever the qualitative
@@ -203,10 +207,11 @@ def solve_reachability(
             below, above = v, v.copy()
             above[F] = 1.0  # T(1) <= 1: a sound start from above
             iterations, converged = _interval_iteration(
-                model, bell, upper, below, above, F, precision=precision, relative=relative,
-                complement=complement, max_iterations=max_iterations)
+                model, graph, bell, upper, below, above, F, precision=precision, relative=relative,
+                complement=complement, max_iterations=max_iterations, nature_max=nature_max)
             np.minimum(below, above, out=below)  # rounding can cross them at a state decided to the last bit
-            v = below + 0.5 * (above - below)
+            # certified: the midpoint; else the lower end (what value iteration from below gives)
+            v = below + 0.5 * (above - below) if converged else below.copy()
             q = bell.evaluate(v)  # choice values at the final vector, for the policy
 
     policy = _policy(model, graph, bell, F, q, v, target, candidates, positive, one, one_witness,
@@ -275,9 +280,9 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
     return bell
 
 
-def _interval_iteration(model: IMDP, bell: Bellman, upper: Bellman, below: np.ndarray, above: np.ndarray,
-                        F: np.ndarray, *, precision: float, relative: bool, complement: bool,
-                        max_iterations: int) -> tuple[int, bool]:
+def _interval_iteration(model: IMDP, graph: Graph, bell: Bellman, upper: Bellman, below: np.ndarray,
+                        above: np.ndarray, F: np.ndarray, *, precision: float, relative: bool, complement: bool,
+                        max_iterations: int, nature_max: bool) -> tuple[int, bool]:
     """Narrow the bracket ``below <= value <= above`` on ``F`` in place until it meets the precision.
 
     ``below`` rises by value iteration from below, ``above`` falls by value iteration from a vector with
@@ -287,12 +292,16 @@ def _interval_iteration(model: IMDP, bell: Bellman, upper: Bellman, below: np.nd
     last two increments (a geometric tail), raised by a small fraction of the precision, made constant
     (its maximum) on every strongly connected set of stalled states, and capped by ``above``; it replaces
     ``above`` only if ``T(candidate) <= candidate`` (Knaster-Tarski: then it is above the least fixed point
-    too). Returns (iterations, converged).
+    too). If that fails, the end components of the stalled states are deflated (Haddad and Monmege;
+    Baier et al.'s interval iteration): on each maximal set in which the controller has choices at which
+    nature can (nature maximising) or must (minimising) keep the mass inside, ``above`` is lowered to the
+    best value of a choice that leaves it, the candidate again accepted only if ``T(candidate) <=
+    candidate``. Returns (iterations, converged).
     """
     iterations, chunk = 0, 64
     args = dict(precision=precision, relative=relative, complement=complement, floor=ROUNDING)
     while True:
-        before = above[F].copy()
+        before, low_before = above[F].copy(), below[F].copy()
         it, converged = bell.run_interval(upper, below, above, F, limit=min(chunk, max_iterations - iterations), **args)
         iterations += it
         if converged or iterations >= max_iterations:
@@ -309,9 +318,14 @@ def _interval_iteration(model: IMDP, bell: Bellman, upper: Bellman, below: np.nd
         with np.errstate(divide="ignore", invalid="ignore"):
             r = np.clip(np.where(d1 > 0, d2 / d1, 0.0), 0.0, 1.0 - 1e-12)
         guess = steps[2] + d2 * r / (1.0 - r)
-        _try_candidate(model, upper, below, above, F, before, guess, precision=precision, relative=relative,
-                       complement=complement)
-        chunk = min(2 * chunk, 4096)
+        improved = _try_candidate(model, upper, below, above, F, before, guess, precision=precision,
+                                  relative=relative, complement=complement)
+        deflated = False
+        if not improved:
+            improved = deflated = _deflate(model, graph, upper, below, above, F, before, nature_max=nature_max)
+        if not improved and np.array_equal(before, above[F]) and np.array_equal(low_before, below[F]):
+            return iterations, False  # both ends at fixed points to the last bit: iterating cannot help
+        chunk = 16 if deflated else min(2 * chunk, 4096)  # deflation works best repeated often
 
 
 def _try_candidate(model: IMDP, upper: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray,
@@ -350,6 +364,80 @@ def _try_candidate(model: IMDP, upper: Bellman, below: np.ndarray, above: np.nda
         if np.all(image <= cand * (1.0 + 4 * np.finfo(float).eps)):
             above[F] = cand
             return True
+    return False
+
+
+def _stalled(below: np.ndarray, above: np.ndarray, F: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """Local mask of the states of ``F`` whose upper end fell by less than 1 % of their bracket in a round."""
+    gap = above[F] - below[F]
+    return ((before - above[F]) <= 0.01 * gap) & (gap > 0)
+
+
+def _deflate(model: IMDP, graph: Graph, upper: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray,
+             before: np.ndarray, *, nature_max: bool) -> bool:
+    """Lower ``above`` on the end components of the stalled states to their best exit (see
+    :func:`_interval_iteration`); keep it only if ``T(candidate) <= candidate``."""
+    n = model.num_states
+    inside = np.zeros(n, dtype=bool)
+    inside[F[_stalled(below, above, F, before)]] = True
+    if not inside.any():
+        return False
+    bo, succ = model.branch_offsets, model.successors
+    comp = np.full(n, -1, dtype=np.int64)
+    while True:
+        states = np.flatnonzero(inside)
+        local = np.full(n, -1, dtype=np.int64)
+        local[states] = np.arange(len(states))
+        ch = ranges(model.choice_offsets[states], graph.k[states])
+        if not comp[states].min() >= 0:  # first round: one component, the whole set
+            comp[states] = 0
+        # choices whose mass nature can (max) or must (min) keep inside their state's component
+        lens = graph.blen[ch]
+        br = ranges(bo[ch], lens)
+        starts = np.zeros(len(ch), dtype=np.int64)
+        np.cumsum(lens[:-1], out=starts[1:])
+        own = np.repeat(comp[graph.cs[ch]], lens)
+        inn = (comp[succ[br]] == own) & inside[succ[br]]
+        lo_in = np.add.reduceat(np.where(inn, model.lower[br], 0.0), starts)
+        hi_in = np.add.reduceat(np.where(inn, model.upper[br], 0.0), starts)
+        lo_out = np.add.reduceat(np.where(inn, 0.0, model.lower[br]), starts)
+        hi_out = np.add.reduceat(np.where(inn, 0.0, model.upper[br]), starts)
+        if nature_max:
+            stay = (lo_out == 0) & ((hi_out == 0) | (hi_in >= 1.0 - SUM_TOLERANCE))
+        else:
+            stay = (hi_out == 0) | ((lo_out == 0) & (lo_in >= 1.0 - SUM_TOLERANCE))
+        keep_br = np.repeat(stay, lens) & inn & (model.upper[br] > 0)
+        src = local[np.repeat(graph.cs[ch], lens)[keep_br]]
+        dst = local[succ[br][keep_br]]
+        g = sp.csr_matrix((np.ones(len(src)), (src, dst)), shape=(len(states), len(states)))
+        _, label = connected_components(g, directed=True, connection="strong")
+        has_stay = np.zeros(len(states), dtype=bool)
+        has_stay[local[graph.cs[ch[stay]]]] = True
+        new_comp = np.where(has_stay, label, -1)
+        # a state stays only if some staying choice keeps it in its new component: iterate until stable
+        if np.array_equal(new_comp, comp[states]):
+            break
+        comp[:] = -1
+        comp[states] = new_comp
+        inside[states[new_comp < 0]] = False
+        if not inside.any():
+            return False
+    states = np.flatnonzero(inside)
+    # best exit per component: the largest value at ``above`` of a choice that does not stay
+    q = upper.evaluate(above)
+    value = np.full(model.num_choices, -np.inf)
+    value[upper.choices] = q
+    exits = ch[~stay]
+    best = np.full(int(comp.max()) + 1, 0.0)
+    np.maximum.at(best, comp[graph.cs[exits]], value[exits])
+    w = above.copy()
+    w[states] = np.minimum(above[states], best[comp[states]])
+    if np.array_equal(w, above):
+        return False
+    image = upper.image(w, F)
+    if np.all(image <= w[F] * (1.0 + 4 * np.finfo(float).eps)):
+        above[F] = w[F]
+        return True
     return False
 
 
