@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -256,3 +257,58 @@ def test_cli_precision_flags(tmp_path, capsys):
     assert data["error_bound"] <= 1e-9
     with pytest.raises(SystemExit):
         main(["check", str(path), 'P=? [F "error"]', "--precision", "-1"])
+
+
+def find_prism() -> Path | None:
+    """PRISM 4.8.1: ``$BMDP_MC_PRISM``, ``prism`` on the PATH, or ``shared/tools`` beside the repository (or its
+    worktree folder)."""
+    import os
+    import shutil
+
+    repo = Path(__file__).resolve().parents[1]
+    found = [os.environ.get("BMDP_MC_PRISM"), shutil.which("prism")]
+    found += [str(up / "shared" / "tools" / "prism-4.8.1" / "bin" / "prism") for up in repo.parents[:2]]
+    return next((Path(p) for p in found if p and Path(p).exists()), None)
+
+
+PRISM = find_prism()
+IDTMC_PRISM = """dtmc
+module m
+  s : [0..3] init 0;
+  [] s=0 -> [0.2,0.5]:(s'=1) + [0.5,0.8]:(s'=2);
+  [] s=1 -> [0.6,0.9]:(s'=1) + [0.1,0.4]:(s'=3);
+  [] s=2 -> 1:(s'=2);
+  [] s=3 -> 1:(s'=3);
+endmodule
+label "a" = s=0 | s=1;
+label "b" = s=3;
+"""
+PCTL_PROPS = [
+    'Pmax=? [ X "a" ]', 'Pmin=? [ X "a" ]', 'Pmax=? [ G<=2 "a" ]', 'Pmin=? [ G<=2 "a" ]', 'Pmin=? [ G !"b" ]',
+    'Pmax=? [ G !"b" ]', 'Pmax=? [ "a" W "b" ]', 'Pmin=? [ "a" W "b" ]', 'Pmax=? [ "b" R<=2 "a" ]',
+    'Pmin=? [ "a" R "b" ]', 'Pmax=? [ !"b" W<=1 "b" ]',
+]
+
+
+def prism_results(model: Path, props: Path) -> list[float]:
+    """PRISM 4.8.1's values of every property in ``props`` (skips the test where PRISM or Java is missing)."""
+    import shutil
+    import subprocess
+
+    if PRISM is None or shutil.which("java") is None:
+        pytest.skip("PRISM 4.8.1 or Java is not installed")
+    run = subprocess.run([str(PRISM), str(model), str(props)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:]
+    return [float(line.split()[1]) for line in run.stdout.splitlines() if line.startswith("Result:")]
+
+
+def test_pctl_operators_against_prism(tmp_path):
+    """X, G, G<=k, W, R, W<=k on an interval DTMC: PRISM 4.8.1 (Storm has no W or R path formulas)."""
+    model, props = tmp_path / "idtmc.prism", tmp_path / "q.props"
+    model.write_text(IDTMC_PRISM)
+    props.write_text("".join(f"{p};\n" for p in PCTL_PROPS))
+    expected = prism_results(model, props)
+    assert len(expected) == len(PCTL_PROPS)
+    ours = bmdp_mc.check_file(model, props)
+    for result, want in zip(ours, expected):
+        assert result.value == pytest.approx(want, rel=1e-6, abs=1e-12), result.property.text
