@@ -245,7 +245,7 @@ def test_props_file_items():
         ("const int k = 1.5;\nP=? [F true]", "declared int"),
         ('Pmax=? [F "a"\n', "props:1: .*close the query"),
         ("// nothing\n", "has no query"),
-        ('P>=0.5 [F "a"', "no closing"),
+        ('P>=2 [F "a"]', "probability bound must be a number in"),
         ('label "x" = ;\nP=? [F "x"]', "props:1: .*expected a value"),
     ],
 )
