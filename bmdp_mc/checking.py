@@ -50,6 +50,8 @@ ENGINES = ("native", "storm", "both")
 #: Smallest tolerance of the native-vs-Storm comparison: the largest difference relative to the value
 #: (absolute with ``relative=False``) that counts as agreement is ``max(AGREEMENT, 2 * precision)``.
 AGREEMENT = 1e-6
+#: Storm's relative stopping threshold in ``--engine both`` (1000 times below the default precision).
+STORM_PRECISION = 1e-9
 #: File extension -> reader of every format :func:`load_model` knows.
 FORMATS: dict[str, Callable[[str | os.PathLike], IMDP]] = {
     ".prism": read_prism,
@@ -388,7 +390,7 @@ def _check_probability(model: IMDP, prop: Property, engine: str, constants, labe
         extra["converged"] = bool(all(sol.converged for sol in solutions))
         extra["error_bound"] = max(sol.error_at(solved.initial) for sol in solutions)
     if engine == "both":
-        storm_precision, storm_relative = (1e-14, False) if dual else (min(precision, 1e-6) * 1e-3, True)
+        storm_precision, storm_relative = (1e-14, False) if dual else (STORM_PRECISION, True)
         compared = cross_check(solved, target, **query, native=(low[0], high[0]), next_step=next_step,
                                precision=storm_precision, relative=storm_relative)
         extra.update(_comparison(compared, solved.initial, seconds, dual=dual))

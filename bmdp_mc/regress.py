@@ -451,7 +451,9 @@ def run_case(case: Case, abstraction: Any = None) -> CaseResult:
     try:
         model = case.model if case.model is not None else abstraction.imdp
         constants = case_constants(case)
-        result = checking.check(model, case.checked_property, engine=case.engine, constants=dict(constants))
+        # certified far inside any tolerance, so that values and ``--update`` keep their digits
+        result = checking.check(model, case.checked_property, engine=case.engine, constants=dict(constants),
+                                precision=1e-10)
     except Exception as exc:  # reported per case, never aborts the suite
         return replace(_error(case, exc, time.perf_counter() - start), constants=constants)
     seconds = float(result.seconds.get("total", time.perf_counter() - start))

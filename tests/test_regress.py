@@ -295,14 +295,16 @@ def test_native_storm_disagreement_from_perturbed_model(tmp_path, capsys):
     path.write_text(f'[[case]]\nname = "slow-mixing"\nmodel = "{DATA / "slow_mixing.prism"}"\nproperty = \'Pmax=? [F "goal"]\'\n')
     assert cli(path, "--json") == 1
     (case,) = json.loads(capsys.readouterr().out)["cases"]
-    # no expected values: the failure is the cross-check alone; Storm is the accurate one here
+    # no expected values: the failure is the cross-check alone, relative to the value: the native value is
+    # certified, Storm's change threshold stops 1e-4 (relative) short of the slowly mixing pessimistic value
     assert case["status"] == "disagree" and case["comparison"] == "unbounded"
-    assert case["max_abs_diff"] > 1e-6 and case["storm_lower"] == pytest.approx(1.05e-5, abs=1e-7)
+    assert case["max_abs_diff"] > 1e-9 and case["storm_lower"] == pytest.approx(1.05e-5, rel=1e-3)
     assert "differ by" in case["message"]
     # the same file through `check --engine both` exits 1 too: one rule for both commands
     from bmdp_mc.cli import main
 
-    assert main(["check", str(DATA / "slow_mixing.prism"), 'Pmax=? [F "goal"]', "--engine", "both", "--json"]) == 1
+    assert main(["check", str(DATA / "slow_mixing.prism"), 'Pmax=? [F "goal"]', "--engine", "both", "--json",
+                 "--precision", "1e-10"]) == 1  # regress certifies to 1e-10
     assert json.loads(capsys.readouterr().out)["max_abs_diff"] == case["max_abs_diff"]
 
 

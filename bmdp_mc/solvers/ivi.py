@@ -296,9 +296,12 @@ def _interval_iteration(model: IMDP, graph: Graph, bell: Bellman, upper: Bellman
     Baier et al.'s interval iteration): on each maximal set in which the controller has choices at which
     nature can (nature maximising) or must (minimising) keep the mass inside, ``above`` is lowered to the
     best value of a choice that leaves it, the candidate again accepted only if ``T(candidate) <=
-    candidate``. Returns (iterations, converged).
+    candidate``. Where no end component exists among the states ``F`` (the fixed point is then unique),
+    ``below`` may likewise be raised to the extrapolated limit lowered by a fraction of the precision,
+    accepted only if ``T(candidate) >= candidate`` (then it is below the unique fixed point). Returns
+    (iterations, converged).
     """
-    iterations, chunk = 0, 64
+    iterations, chunk, unique = 0, 64, None
     args = dict(precision=precision, relative=relative, complement=complement, floor=ROUNDING)
     while True:
         before, low_before = above[F].copy(), below[F].copy()
@@ -318,8 +321,12 @@ def _interval_iteration(model: IMDP, graph: Graph, bell: Bellman, upper: Bellman
         with np.errstate(divide="ignore", invalid="ignore"):
             r = np.clip(np.where(d1 > 0, d2 / d1, 0.0), 0.0, 1.0 - 1e-12)
         guess = steps[2] + d2 * r / (1.0 - r)
+        if unique is None:
+            unique = _no_end_component(model, graph, F)
+        raised_low = unique and _raise_below(bell, below, above, F, guess, precision=precision, relative=relative,
+                                             complement=complement)
         improved = _try_candidate(model, upper, below, above, F, before, guess, precision=precision,
-                                  relative=relative, complement=complement)
+                                  relative=relative, complement=complement) or raised_low
         deflated = False
         if not improved:
             improved = deflated = _deflate(model, graph, upper, below, above, F, before, nature_max=nature_max)
@@ -352,7 +359,7 @@ def _try_candidate(model: IMDP, upper: Bellman, below: np.ndarray, above: np.nda
     keep = (dst >= 0) & (model.upper[branches] > 0)
     graph = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(len(S), len(S)))
     _, comp = connected_components(graph, directed=True, connection="strong")
-    for fraction in (1e-6, 1e-3, 0.1):  # the smallest raise that verifies: well inside the precision
+    for fraction in (0.0, 1e-6, 1e-3, 0.1):  # the smallest raise that verifies: well inside the precision
         raised = np.maximum(guess[stalled], lo[stalled]) + fraction * scale[stalled]
         top = np.full(comp.max() + 1, -np.inf)
         np.maximum.at(top, comp, raised)
@@ -363,6 +370,42 @@ def _try_candidate(model: IMDP, upper: Bellman, below: np.ndarray, above: np.nda
         image = upper.image(w, F)
         if np.all(image <= cand * (1.0 + 4 * np.finfo(float).eps)):
             above[F] = cand
+            return True
+    return False
+
+
+def _no_end_component(model: IMDP, graph: Graph, F: np.ndarray, rounds: int = 64) -> bool:
+    """True when no set of states of ``F`` can be kept forever by some choice and some distribution of nature
+    (peeling states without such a choice, at most ``rounds`` times; False when undecided)."""
+    inside = np.zeros(model.num_states, dtype=bool)
+    inside[F] = True
+    for _ in range(rounds):
+        can = graph.stays(inside, True) & inside[graph.cs]
+        keep = np.zeros(model.num_states, dtype=bool)
+        keep[graph.cs[can]] = True
+        keep &= inside
+        if not keep.any():
+            return True
+        if np.array_equal(keep, inside):
+            return False
+        inside = keep
+    return False
+
+
+def _raise_below(bell: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray, guess: np.ndarray, *,
+                 precision: float, relative: bool, complement: bool) -> bool:
+    """Raise ``below`` toward the extrapolated limit ``guess`` where ``T(candidate) >= candidate`` (sound only
+    with a unique fixed point, see :func:`_interval_iteration`)."""
+    lo, hi = below[F], above[F]
+    scale = precision * (((1.0 - lo) if complement else lo) if relative else np.ones(len(lo)))
+    for fraction in (1e-6, 1e-3, 0.1):
+        cand = np.maximum(lo, np.minimum(guess - fraction * scale, hi))
+        if np.array_equal(cand, lo):
+            return False
+        w = below.copy()
+        w[F] = cand
+        if np.all(bell.image(w, F) >= cand * (1.0 - 4 * np.finfo(float).eps)):
+            below[F] = cand
             return True
     return False
 
