@@ -13,18 +13,20 @@ Algorithm
    give a ``[0, u]`` successor no mass: the states of value > 0 (a positive attractor of the target)
    and of value 1 (almost-sure reachability: the greatest ``Y`` whose attractor, using only choices that
    keep nature inside ``Y``, is ``Y``). Both are exact; nothing is clamped.
-2. Value iteration from below on the remaining states, starting from 0 there and 1 on the value-1 states:
-   ``x(s) <- opt_c O-opt_c(x)``, Gauss-Seidel in the compiled kernels (each new value used at once),
-   Jacobi in the numpy path. The iterates increase
-   monotonically to the least fixed point, which is the value. Nature's sorted order of each choice's
-   successors is kept between sweeps and re-sorted only where it changed.
-3. Stopping rule: the largest absolute change of one sweep ``<= tolerance`` (Storm's criterion with
-   ``relative`` off). This is a stopping threshold, not an error bound: on slowly mixing models the
-   distance to the value can be larger than ``tolerance``. Then a certificate is tried: ``U = values +
-   delta`` (clipped at 1) is an upper bound of the value if ``T(U) <= U`` (the value is the least fixed
-   point of the Bellman operator ``T``, so it lies below every such ``U``; this holds with end components
-   too). The smallest ``delta`` in 2, 20, 200 times the tolerance that passes is ``error_bound`` (inf if
-   none does); with ``max_error`` the solver keeps iterating until one ``<= max_error`` passes.
+2. Interval iteration on the remaining states (:func:`_interval_iteration`): a lower vector from 0 (1 on
+   the value-1 states) and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in
+   the compiled kernels (each new value used at once), Jacobi in the numpy path. The lower iterates rise
+   to the least fixed point, which is the value; the upper ones start at a vector ``U`` with ``T(U) <= U``
+   and keep that property, so they stay above it (Knaster-Tarski). Nature's sorted order of each choice's
+   successors is kept between sweeps (one order per vector) and re-sorted only where it changed.
+3. Stopping rule: every state's bracket is within the precision, ``above - below <= 2 * precision *
+   below`` (relative, the default: 1e-6) or ``<= 2 * precision`` (absolute); the reported value is the
+   midpoint, so ``error_bound`` (half the widest bracket) is a proven bound. Where end components stall
+   the upper vector, certified candidates replace it (extrapolated lower values made constant on
+   strongly connected stalled sets; deflation of end components to their best exit), each accepted only
+   if ``T(candidate) <= candidate``; without end components the lower vector may be raised to an
+   extrapolated candidate with ``T(candidate) >= candidate``. If both ends stop moving without meeting,
+   the solve ends unconverged with the honest bracket.
 4. Policy extraction that attains the value: on value-1 states the almost-sure witness choices; on the
    others, for a maximising controller, among the choices within a relative ``eps`` of the best (values
    of fine abstractions can be far below any absolute tolerance), a positive
