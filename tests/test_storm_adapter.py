@@ -87,7 +87,7 @@ def test_zero_lower_bound_random_models_compare_bounded(seed, n, maximize):
     model = random_model(seed, n=n, zeros=0.4)
     assert not model.is_graph_preserving
     prop = f'P{"max" if maximize else "min"}=? ["safe" U "goal"]'
-    result = check_model(model, prop, engine="both")
+    result = check_model(model, prop, engine="both", precision=1e-12)
     assert result.comparison == "bounded k=100"
     assert result.max_abs_diff <= 1e-6
     # the values reported are the unbounded ones; the bounded ones compared cannot exceed them

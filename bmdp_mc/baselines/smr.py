@@ -417,7 +417,8 @@ def plan_smr(roadmap: Roadmap, spec: str) -> SmrPlan:
         if accepting[block[0]] or dead[block[0]]:
             continue
         model = _block_model(roadmap, table, letter, block, values)
-        solution = solve_reachability(model, np.arange(model.num_states) == len(block) * n)
+        solution = solve_reachability(model, np.arange(model.num_states) == len(block) * n,
+                                      precision=1e-10)  # as accurate as before
         for i, z in enumerate(block):
             values[:n, z] = solution.values[i * n:(i + 1) * n]
             action[:, z] = solution.policy[i * n:(i + 1) * n]
