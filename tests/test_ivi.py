@@ -22,21 +22,23 @@ COMBOS = [(True, "min"), (True, "max"), (False, "min"), (False, "max")]
 
 
 # ---------------------------------------------------------------------- the oracle
-def polytope_vertices(lo, hi) -> np.ndarray:
-    """Vertices of {lo <= p <= hi, sum p = 1}: all coordinates but one at a bound, the last one fills up."""
+def polytope_vertices(lo, hi, dtype=None) -> np.ndarray:
+    """Vertices of {lo <= p <= hi, sum p = 1}: all coordinates but one at a bound, the last one fills up
+    (rounded to 14 digits to merge duplicates; with a ``dtype``, computed in it and not rounded)."""
     k = len(lo)
+    lo, hi = np.asarray(lo, dtype=dtype), np.asarray(hi, dtype=dtype)
     found = set()
     for free in range(k):
         others = [i for i in range(k) if i != free]
         for bits in itertools.product((0, 1), repeat=k - 1):
-            p = [0.0] * k
+            p = np.zeros(k, dtype=lo.dtype)
             for i, b in zip(others, bits):
                 p[i] = hi[i] if b else lo[i]
-            p[free] = 1.0 - sum(p[i] for i in others)
+            p[free] = 1 - sum(p[i] for i in others)
             if lo[free] - 1e-12 <= p[free] <= hi[free] + 1e-12:
-                found.add(tuple(round(x, 14) for x in p))
+                found.add(tuple(p) if dtype is not None else tuple(round(float(x), 14) for x in p))
     assert found, "empty polytope"
-    return np.array(sorted(found))
+    return np.array(sorted(found), dtype=dtype)
 
 
 def oracle_values(model: IMDP, target, *, constraint=None, maximize=True, nature="min", steps=None,
@@ -71,6 +73,35 @@ def oracle_values(model: IMDP, target, *, constraint=None, maximize=True, nature
         if steps is None and done:
             break
     return v
+
+
+def long_double_values(model: IMDP, target, *, maximize=True, nature="min", max_iterations=100_000) -> np.ndarray:
+    """The game value iteration of :func:`oracle_values` in long double (about 1e-19 per operation instead of
+    1e-16), from 0 until an iteration changes nothing: a reference for brackets of 1e-13, which double
+    precision's rounding, added up along slowly mixing paths, can miss by that much."""
+    import scipy.sparse as sp
+
+    n = model.num_states
+    rows, cols, data, vertex_choice = [], [], [], []
+    for c in range(model.num_choices):
+        b0, b1 = model.branch_offsets[c], model.branch_offsets[c + 1]
+        for p in polytope_vertices(model.lower[b0:b1], model.upper[b0:b1], dtype=np.longdouble):
+            rows += [len(vertex_choice)] * (b1 - b0)
+            cols += list(model.successors[b0:b1])
+            data += list(p)
+            vertex_choice.append(c)
+    Q = sp.csr_matrix((np.array(data, dtype=np.longdouble), (rows, cols)), shape=(len(vertex_choice), n))
+    vc = np.array(vertex_choice)
+    vstart = np.flatnonzero(np.r_[True, vc[1:] != vc[:-1]])
+    nat = np.maximum.reduceat if nature == "max" else np.minimum.reduceat
+    ctl = np.maximum.reduceat if maximize else np.minimum.reduceat
+    v = target.astype(np.longdouble)
+    for _ in range(max_iterations):
+        new = np.where(target, v, ctl(nat(Q @ v, vstart), model.choice_offsets[:-1]))
+        if np.array_equal(new, v):
+            return v
+        v = new
+    raise AssertionError("the long-double reference did not reach its fixed point")
 
 
 def choice_value(model: IMDP, c: int, v: np.ndarray, nature: str) -> float:
@@ -318,6 +349,21 @@ def test_numpy_and_compiled_paths_agree(monkeypatch):
         assert np.abs(va - vb).max() < 1e-9
 
 
+def test_numpy_distributions_sum_to_one_on_large_models():
+    """Nature's distribution per choice sums to 1 to the last bits in the numpy path, however many choices
+    the model has (a prefix sum across all choices lost about eps times their number: 1e-13 at a thousand,
+    which rounding then added up to 1e-13 errors in the values of slowly mixing models)."""
+    from bmdp_mc.solvers._bellman import Bellman
+
+    m = random_imdp(3000, choices=3, successors=4, exits=0.1, zero_fraction=0.3, seed=5)
+    bell = Bellman(m.num_states, m.choice_offsets, m.branch_offsets, m.successors, m.lower, m.upper,
+                   nature_max=False, maximize=True, kernels=None)
+    v = np.random.default_rng(0).random(m.num_states)
+    bell.sort_all(v)
+    mass = np.asarray(bell.P.sum(axis=1)).ravel()
+    assert np.max(np.abs(mass - 1.0)) <= 4 * np.finfo(float).eps
+
+
 def test_bad_arguments():
     m = issue_example()
     goal = m.labels["goal"]
@@ -343,13 +389,15 @@ def test_certified_error_bound(maximize, nature):
     for seed in range(3):
         m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
         goal = m.labels["goal"]
-        exact = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=1e-14, relative=False).values
+        exact = long_double_values(m, goal, maximize=maximize, nature=nature)
         for precision, relative in ((1e-4, False), (1e-6, False), (1e-3, True), (1e-6, True)):
             sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=precision, relative=relative)
             assert sol.converged and (sol.precision, sol.relative) == (precision, relative)
             assert np.all(sol.below <= exact + 1e-13) and np.all(exact <= sol.above + 1e-13)
             err = np.abs(sol.values - exact)
-            assert np.all(err <= 0.5 * (sol.above - sol.below) + 1e-13) and err.max() <= sol.error_bound + 1e-13
+            # the value is the midpoint (interval iteration) or the lower end (optimistic try) of the bracket
+            at = np.array([sol.error_at(s) for s in range(m.num_states)])
+            assert np.all(err <= at + 1e-13) and err.max() <= sol.error_bound + 1e-13
             allowed = precision * exact if relative else precision
             assert np.all(err <= allowed + 1e-13)
     for m in small_models(10, seed=51):

@@ -56,6 +56,25 @@ def _segmented_argsort(key: np.ndarray, lens: np.ndarray) -> np.ndarray:
     return out
 
 
+def _segmented_prefix(values: np.ndarray, lens: np.ndarray) -> np.ndarray:
+    """Exclusive prefix sums of ``values`` within consecutive segments of the given lengths, each segment
+    summed on its own (segments of equal length as the rows of one dense matrix): a cumulative sum over
+    all segments, minus its value at each segment's start, would lose about ``eps`` times the running
+    total (1e-13 on models of a thousand choices) to cancellation."""
+    out = np.zeros(len(values))
+    if len(values) == 0:
+        return out
+    starts = np.zeros(len(lens), dtype=np.int64)
+    np.cumsum(lens[:-1], out=starts[1:])
+    counts = np.bincount(lens)
+    for w in np.flatnonzero(counts):
+        if w < 2:
+            continue
+        idx = starts[lens == w][:, None] + np.arange(w - 1)[None, :]
+        out[idx + 1] = np.cumsum(values[idx], axis=1)
+    return out
+
+
 def _gap_met(low, high, precision, relative, complement, floor) -> bool:
     """Vectorised :func:`bmdp_mc.solvers._kernels.gap_met` on the brackets of the given states."""
     if relative:
@@ -152,10 +171,7 @@ class Bellman:
         self.perm[pos] = b
         self.succ_perm[pos] = self.succ[b]
         gap = self.gap[b]
-        csum = np.cumsum(gap)
-        first = np.zeros(len(choices), dtype=np.int64)
-        np.cumsum(lens[:-1], out=first[1:])
-        before = csum - gap - np.repeat(csum[first] - gap[first], lens)  # gap mass ahead within the choice
+        before = _segmented_prefix(gap, lens)  # gap mass ahead within the choice
         room = np.repeat(self.rem[choices], lens) - before
         self.P.data[b] = self.lo[b] + np.clip(room, 0.0, gap)
         self.resorted += len(choices)
