@@ -466,3 +466,91 @@ def test_policy_separates_values_far_below_the_tolerance(order):
         sol = solve_reachability(model, model.labels["goal"], nature=nature)
         assert model.choice_names(0)[sol.policy[0]] == "better"
         assert sol.values[0] == pytest.approx(2e-50, rel=1e-9)
+
+
+# ---------------------------------------------------------------------- one-sided solves, the optimistic try
+@pytest.mark.parametrize("maximize, nature", COMBOS)
+def test_below_only_is_a_sound_lower_bound(maximize, nature):
+    """``certify="below"``: the values never exceed the exact ones, stop within the change threshold of
+    them, and ``error_bound`` is finite only with an upper end that holds."""
+    for seed in range(3):
+        m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
+        goal = m.labels["goal"]
+        exact = long_double_values(m, goal, maximize=maximize, nature=nature)
+        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, certify="below")
+        assert sol.converged and np.array_equal(sol.values, sol.below)
+        assert np.all(sol.values <= exact + 1e-15)
+        assert np.all(exact - sol.values <= 1e-6 * exact + 1e-15)  # far inside: the threshold is 1e-10
+        assert np.all(exact <= sol.above + 1e-15)
+        if sol.error_bound < np.inf:
+            assert np.all(sol.above - sol.below <= sol.error_bound) and sol.error_bound <= 1e-6
+        else:
+            assert np.all(sol.above[(sol.below > 0) & (sol.below < 1)] == 1.0)
+
+
+def test_below_only_without_certificate_says_so():
+    """A value of 1e-16, below ``BELOW_FLOOR``, approached by 0.2 % per sweep: the lower vector stops at an
+    absolute change threshold, 5e-4 of the value short of it, sound but outside the precision; no upper
+    end is claimed (``inf``), while ``certify="both"`` certifies the value."""
+    from bmdp_mc.solvers.ivi import BELOW_FLOOR
+
+    model = IMDP.from_dict(
+        {0: {"go": {0: 1 - 2e-3, 1: 1e-3, 2: 1e-3}}, 1: {"go": {2: 1 - 2e-16, 3: 2e-16}},
+         2: {"stay": {2: 1.0}}, 3: {"stay": {3: 1.0}}},
+        labels={"goal": [3]},
+    )
+    exact = 1e-16  # 0.5 * 2e-16
+    assert exact < BELOW_FLOOR
+    low = solve_reachability(model, model.labels["goal"], certify="below")
+    assert low.converged and low.values[0] < exact * (1 - 1e-5)
+    assert low.error_bound == np.inf and low.error_at(0) == np.inf and low.above[0] == 1.0
+    both = solve_reachability(model, model.labels["goal"])
+    assert both.converged and abs(both.values[0] - exact) <= 1e-6 * exact * (1 + 1e-9)
+    assert low.values[0] <= both.below[0]
+
+
+def test_certify_is_checked():
+    m = issue_example()
+    with pytest.raises(ValueError, match="certify"):
+        solve_reachability(m, m.labels["goal"], certify="above")
+
+
+def test_optimistic_try_reports_the_lower_end_and_its_width():
+    """Where the optimistic try certifies the bracket, the value is its lower end and ``error_bound`` the
+    widest bracket, within the precision; hand-worked: 0.3 exactly (one Bellman step decides it)."""
+    m = issue_example()
+    sol = solve_reachability(m, m.labels["goal"], maximize=True, nature="min")
+    assert sol.values[0] == 0.3 and sol.below[0] == 0.3
+    assert 0.0 < sol.above[0] - 0.3 <= 1e-6 * 0.3 and sol.error_at(0) == sol.above[0] - 0.3
+    for seed in range(2):
+        m = random_imdp(300, choices=3, successors=2, exits=0.2, seed=seed)
+        sol = solve_reachability(m, m.labels["goal"])
+        assert sol.converged and np.array_equal(sol.values, sol.below)
+        assert sol.error_bound == pytest.approx(np.max(sol.above - sol.below), rel=0, abs=0)
+        # the raise is 1e-6 of the value at most; below + raise - below is exact to eps / 1e-6 of it
+        assert np.all(sol.above - sol.below <= 1e-6 * sol.below * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
+def test_bounded_stops_at_a_fixed_point_of_the_sweeps(kernels):
+    """``F<=k`` stops early once a sweep changes nothing, with exactly the values of all k sweeps."""
+    if kernels == "numba" and not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    m = issue_example()
+    goal = m.labels["goal"]
+    # nature maximising: a then gives the goal 0.6 per step, 1 - 0.4^k, which reaches 1.0 in floating point
+    short = solve_reachability(m, goal, steps=3, nature="max", kernels=kernels)
+    assert short.iterations == 3 and short.values[0] == pytest.approx(1 - 0.4**3, abs=1e-15)
+    long = solve_reachability(m, goal, steps=10**6, nature="max", kernels=kernels)
+    assert long.iterations < 100 and long.values[0] == 1.0
+    again = solve_reachability(m, goal, steps=long.iterations - 1, nature="max", kernels=kernels)
+    assert np.array_equal(long.values, again.values)  # the last sweep changed nothing
+    assert np.array_equal(long.values, oracle_values(m, goal, steps=200, nature="max"))
+    big = random_imdp(40, choices=2, successors=3, exits=0.3, seed=4)
+    goal = big.labels["goal"]
+    sol = solve_reachability(big, goal, steps=5000, kernels=kernels)
+    assert 20 < sol.iterations < 5000
+    assert np.allclose(sol.values, oracle_values(big, goal, steps=sol.iterations), rtol=1e-12, atol=1e-15)
+    early = solve_reachability(big, goal, steps=20, kernels=kernels)
+    assert early.iterations == 20
+    assert np.allclose(early.values, oracle_values(big, goal, steps=20), rtol=1e-12, atol=1e-15)

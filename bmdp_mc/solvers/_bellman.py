@@ -180,15 +180,20 @@ class Bellman:
     def sort_all(self, v: np.ndarray) -> None:
         self.sort_choices(np.arange(self.mf), v)
 
-    def run(self, v: np.ndarray, states: np.ndarray, *, limit: int, tolerance: float, bounded: bool):
-        """Iterate ``v[states] = opt_c O-opt_c(v)`` in place (Jacobi): exactly ``limit`` times when ``bounded``,
-        else until the largest absolute change is ``<= tolerance`` or ``limit`` iterations.
+    def run(self, v: np.ndarray, states: np.ndarray, *, limit: int, tolerance: float, bounded: bool,
+            relative: bool = False, floor: float = 0.0):
+        """Iterate ``v[states] = opt_c O-opt_c(v)`` in place: exactly ``limit`` times when ``bounded`` (Jacobi;
+        fewer when an iteration changes no value, as every further one would repeat it), else until no
+        value changes by more than ``tolerance`` (when ``relative``: times the larger of the new value and
+        ``floor``; changes below :data:`~bmdp_mc.solvers._kernels.UNDERFLOW` count as none) or ``limit``
+        iterations (Gauss-Seidel in the compiled kernels, Jacobi in the numpy path).
 
         Returns (iterations, converged, q) with ``q`` the choice values of the last iteration."""
         if self.kernels is not None:
             q = np.zeros(self.mf)
             it, conv = self.kernels.run(states, self.co, self.bo, *self._sorted_arrays(), self.rem, v, q,
-                                        self.maximize, self.nature_max, limit, tolerance, bounded)
+                                        self.maximize, self.nature_max, limit, tolerance, bounded, relative,
+                                        floor)
             self._stale = True
             return int(it), bool(conv), q
         self.sort_all(v)
@@ -196,10 +201,16 @@ class Bellman:
         while it < limit:
             q, new = self.apply(v)
             it += 1
-            change = float(np.max(np.abs(new - x))) if len(new) else 0.0
+            delta = np.abs(new - x)
             v[states] = new
             x = new
-            if not bounded and change <= tolerance:
+            if bounded:
+                if not delta.any():
+                    return it, True, q
+            elif relative:
+                if np.all(delta <= np.maximum(tolerance * np.maximum(np.abs(new), floor), UNDERFLOW)):
+                    return it, True, q
+            elif (float(np.max(delta)) if len(delta) else 0.0) <= tolerance:
                 return it, True, q
         return it, bounded, q
 

@@ -13,21 +13,38 @@ Algorithm
    give a ``[0, u]`` successor no mass: the states of value > 0 (a positive attractor of the target)
    and of value 1 (almost-sure reachability: the greatest ``Y`` whose attractor, using only choices that
    keep nature inside ``Y``, is ``Y``). Both are exact; nothing is clamped.
-2. Interval iteration on the remaining states (:func:`_interval_iteration`): a lower vector from 0 (1 on
-   the value-1 states) and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in
-   the compiled kernels (each new value used at once), Jacobi in the numpy path. The lower iterates rise
-   to the least fixed point, which is the value; the upper ones start at a vector ``U`` with ``T(U) <= U``
-   and keep that property, so they stay above it (Knaster-Tarski). Nature's sorted order of each choice's
-   successors is kept between sweeps (one order per vector) and re-sorted only where it changed.
-3. Stopping rule: every state's bracket is within the precision, ``above - below <= 2 * precision *
-   below`` (relative, the default: 1e-6) or ``<= 2 * precision`` (absolute); the reported value is the
-   midpoint, so ``error_bound`` (half the widest bracket) is a proven bound. Where end components stall
-   the upper vector, certified candidates replace it (extrapolated lower values made constant on
-   strongly connected stalled sets; deflation of end components to their best exit), each accepted only
-   if ``T(candidate) <= candidate``; without end components the lower vector may be raised to an
-   extrapolated candidate with ``T(candidate) >= candidate``. If both ends stop moving without meeting,
-   the solve ends unconverged with the honest bracket.
-4. Policy extraction that attains the value: on value-1 states the almost-sure witness choices; on the
+2. The optimistic try (the optimistic step of Hartmanns and Kaminski's optimistic value iteration):
+   value iteration from below alone, for at most :data:`OPTIMISTIC_SWEEPS` sweeps, until no value changes
+   by more than :data:`BELOW_CHANGE` times the precision in a sweep (relative to the value above
+   :data:`BELOW_FLOOR`); then upper candidates just above it, the lower vector raised by 1e-3 to 1 times
+   the precision, each accepted only if ``T(U) <= U`` (:func:`_certificate`). Such a ``U`` is above the
+   least fixed point of the Bellman operator ``T``, which is the value (Knaster-Tarski; end components
+   or not), and within the precision of the lower vector, so the bracket is certified at about half the
+   cost of iterating both ends; the reported value is then the lower end. Not tried for a
+   ``complement`` precision, nor below :data:`OPTIMISTIC_MIN_PRECISION`.
+3. Otherwise interval iteration (:func:`_interval_iteration`): a lower vector from where the try left it
+   and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in the compiled
+   kernels (each new value used at once), Jacobi in the numpy path. The lower iterates rise to the least
+   fixed point; the upper ones start at a vector ``U`` with ``T(U) <= U`` and keep that property, so they
+   stay above it. Nature's sorted order of each choice's successors is kept between sweeps (one order
+   per vector) and re-sorted only where it changed. It stops when every state's bracket is within the
+   precision, ``above - below <= 2 * precision * below`` (relative, the default: 1e-6) or ``<= 2 *
+   precision`` (absolute); the reported value is the midpoint, so ``error_bound`` (half the widest
+   bracket) is a proven bound. Where end components stall the upper vector, certified candidates
+   replace it (extrapolated lower values made constant on strongly connected stalled sets; deflation of
+   end components to their best exit), each accepted only if ``T(candidate) <= candidate``; without end
+   components the lower vector may be raised to an extrapolated candidate with ``T(candidate) >=
+   candidate``. If both ends stop moving without meeting, the solve ends unconverged with the honest
+   bracket.
+
+   With ``certify="below"`` only the lower vector is iterated (:func:`_iterate_below`), to the same
+   change threshold as the optimistic try but without a limit: it is a sound lower bound whenever it
+   stops. Its upper end is certified only if a candidate of :func:`_certificate` passes, else it is left
+   at 1 and ``error_bound`` is ``inf``. The planning code uses this for the lower ends of its value
+   ranges, where a sound lower bound is what is reported and certifying the upper end can cost thousands
+   of sweeps (slowly mixing retry loops, see ``docs/checking.md``).
+4. Policy extraction that attains the value, from the choice values at the lower end (which rose to the
+   value from below): on value-1 states the almost-sure witness choices; on the
    others, for a maximising controller, among the choices within a relative ``eps`` of the best (values
    of fine abstractions can be far below any absolute tolerance), a positive
    attractor toward the value-1 states (nature minimising: choices where nature cannot avoid progress;
@@ -39,6 +56,8 @@ Algorithm
 Step-bounded ``F<=k`` / ``U<=k``: exactly ``k`` Jacobi iterations from the indicator of the target (only
 value-0 states are fixed; value-1 states are not, their bounded value can be smaller); the returned
 policy is the greedy choice of the last iteration, i.e. the optimal first decision with ``k`` steps to go.
+A sweep that changes no value (to the last bit) is a fixed point of the sweeps, so the iteration stops
+there: the remaining ones would repeat it exactly.
 
 Both the precomputation and the sweeps are vectorised numpy/scipy; on models from
 :data:`bmdp_mc.solvers._kernels.THRESHOLD` transitions, compiled numba kernels are used instead when numba
@@ -59,6 +78,7 @@ from ..imdp import IMDP, SUM_TOLERANCE
 from . import _kernels
 from ._bellman import Bellman
 from ._graph import Graph, ranges
+from ._kernels import UNDERFLOW
 
 __all__ = ["DEFAULT_PRECISION", "ReachabilitySolution", "resolve_precision", "solve_reachability", "solve_interval",
            "solve_next"]
@@ -68,6 +88,22 @@ __all__ = ["DEFAULT_PRECISION", "ReachabilitySolution", "resolve_precision", "so
 DEFAULT_PRECISION = 1e-6
 #: Brackets narrower than this many times their upper end count as met (floating-point rounding: about 9 ulp).
 ROUNDING = 2e-15
+#: ``certify="below"`` stops when no value changes by more than this times the precision in one sweep
+#: (relative precision: times the value, or times :data:`BELOW_FLOOR` for smaller values).
+BELOW_CHANGE = 1e-4
+#: Values below this are held to an absolute change threshold by ``certify="below"``: iterated from below,
+#: values such as 1e-150 (long products of small probabilities) keep rising by large relative steps for
+#: tens of thousands of sweeps, while nothing of practical size depends on them.
+BELOW_FLOOR = 1e-12
+#: ``certify="both"`` first iterates from below alone for at most this many sweeps and tries a certificate of
+#: the upper end (:func:`_certificate`); interval iteration only when that fails.
+OPTIMISTIC_SWEEPS = 256
+#: ... and only for precisions from this one: a finer candidate's raise is at the level of floating-point
+#: rounding, where a floating-point fixed point of the lower iteration passes ``T(U) <= U`` (up to rounding)
+#: whatever its distance to the value (rounding errors add up along slowly mixing paths).
+OPTIMISTIC_MIN_PRECISION = 1e-12
+#: What ``certify`` accepts: both ends of the bracket certified, or only the lower end (see the module docstring).
+CERTIFY = ("both", "below")
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,19 +112,23 @@ class ReachabilitySolution:
 
     Attributes
     ----------
-    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]`` (when not
-        ``converged``: its lower end, the value iteration from below).
+    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]`` when interval
+        iteration certified it; its lower end, the value iteration from below, when the optimistic try did
+        (its upper end is the lower one raised on purpose), when not ``converged``, and with
+        ``certify="below"``.
     policy : (n,) local choice index (``0..k_s-1``) per state: an optimal memoryless policy attaining ``values``
         (for step-bounded properties: the optimal first decision with all ``steps`` to go).
-    iterations : Bellman iterations performed (one iteration updates both ends of the bracket).
+    iterations : Bellman iterations performed (sweeps of the lower vector; in interval iteration one iteration
+        updates both ends of the bracket).
     converged : the bracket met the precision at every state (always True for step-bounded properties).
         False when ``max_iterations`` ran out, or when both ends reached fixed points of the iteration
         without meeting (end components the candidates of :func:`_interval_iteration` do not resolve):
         ``error_bound`` then says how far apart they are.
     seconds : wall-clock time of the whole solve, precomputation included.
     error_bound : a proven bound on ``|values - exact value|`` over all states (up to floating-point
-        rounding): half the widest bracket; 0 for step-bounded properties and wherever the qualitative
-        precomputation decides everything.
+        rounding): half the widest bracket (the widest one where ``values`` is the lower end; ``inf`` when
+        ``certify="below"`` certified no upper end); 0 for step-bounded properties and wherever the
+        qualitative precomputation decides everything.
     below, above : (n,) the certified bracket: ``below <= exact value <= above`` at every state.
     precision, relative : the precision asked for: when ``converged``, every state's
         ``|values - exact| <= precision * exact`` (``relative``; of ``1 - exact`` when solved with
@@ -107,10 +147,14 @@ class ReachabilitySolution:
     relative: bool = True
 
     def error_at(self, state: int) -> float:
-        """The certified bound on ``|values[state] - exact value|``: half the bracket there."""
+        """The certified bound on ``|values[state] - exact value|``: the larger distance from ``values`` to an
+        end of the bracket there (half the bracket at a midpoint); ``inf`` where no upper end was certified."""
         if self.below is None or self.above is None:
             return self.error_bound
-        return 0.5 * float(self.above[state] - self.below[state])
+        if self.error_bound == math.inf and self.above[state] > self.below[state]:
+            return math.inf
+        value = float(self.values[state])
+        return max(float(self.above[state]) - value, value - float(self.below[state]))
 
 
 def _mask(model: IMDP, mask, name: str) -> np.ndarray:
@@ -149,6 +193,7 @@ def solve_reachability(
     precision: float | None = None,
     relative: bool | None = None,
     complement: bool = False,
+    certify: str = "both",
 ) -> ReachabilitySolution:
     """Optimal probability of ``constraint U target`` (``F target`` when ``constraint`` is None).
 
@@ -165,6 +210,9 @@ def solve_reachability(
         ``relative`` (the default, with precision :data:`DEFAULT_PRECISION`), else ``<= precision``.
     relative : relative (default) or absolute precision.
     complement : the precision applies to ``1 - value`` (for ``G``, ``W``, ``R`` by duality).
+    certify : ``"both"`` (default): interval iteration, both ends of the bracket certified to the precision;
+        ``"below"``: value iteration from below only, ``values`` a sound lower bound whose distance to the
+        value is certified only when a cheap upper candidate passes (see the module docstring).
     tolerance, max_error : older spellings of an absolute ``precision`` (used when ``precision`` is not given).
     max_iterations : give up (``converged=False``, the bracket still certified) after this many iterations.
     kernels : ``"auto"`` (compiled numba kernels for models from :data:`~bmdp_mc.solvers._kernels.THRESHOLD`
@@ -176,6 +224,8 @@ def solve_reachability(
         raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
     if steps is not None and (int(steps) != steps or steps < 0):
         raise ValueError(f"steps must be a non-negative integer or None, got {steps!r}")
+    if certify not in CERTIFY:
+        raise ValueError(f"certify must be one of {', '.join(CERTIFY)}, got {certify!r}")
     precision, relative = resolve_precision(precision, relative, tolerance=tolerance, max_error=max_error)
     n = model.num_states
     target = _mask(model, target, "target")
@@ -199,27 +249,56 @@ def solve_reachability(
     bell = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
     iterations, converged = 0, True
     q = np.zeros(0)
-    below, above = v, v
+    below, above, certified, optimistic = v, v, True, False
     if len(F):
         if steps is not None:
             iterations, converged, q = bell.run(v, F, limit=steps, tolerance=0.0, bounded=True)
             below = above = v
+        elif certify == "below":
+            iterations, converged, above = _iterate_below(bell, v, F, precision=precision, relative=relative,
+                                                          complement=complement, limit=max_iterations)
+            certified = above is not None
+            if not certified:
+                above = v.copy()
+                above[F] = 1.0  # no certificate: only the trivial upper bound
+            below = v
+            v = below.copy()
         else:
-            upper = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
-            below, above = v, v.copy()
-            above[F] = 1.0  # T(1) <= 1: a sound start from above
-            iterations, converged = _interval_iteration(
-                model, graph, bell, upper, below, above, F, precision=precision, relative=relative,
-                complement=complement, max_iterations=max_iterations, nature_max=nature_max)
+            below, found = v, None
+            if not complement and precision >= OPTIMISTIC_MIN_PRECISION:  # the optimistic try first
+                iterations, _, found = _iterate_below(bell, v, F, precision=precision, relative=relative,
+                                                      complement=False, limit=min(OPTIMISTIC_SWEEPS, max_iterations))
+            optimistic = found is not None
+            if optimistic:
+                above, converged = found, True
+            else:
+                upper = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
+                above = v.copy()
+                above[F] = 1.0  # T(1) <= 1: a sound start from above
+                more, converged = _interval_iteration(
+                    model, graph, bell, upper, below, above, F, precision=precision, relative=relative,
+                    complement=complement, max_iterations=max_iterations - iterations, nature_max=nature_max)
+                iterations += more
             np.minimum(below, above, out=below)  # rounding can cross them at a state decided to the last bit
-            # certified: the midpoint; else the lower end (what value iteration from below gives)
-            v = below + 0.5 * (above - below) if converged else below.copy()
-            q = bell.evaluate(v)  # choice values at the final vector, for the policy
+            # certified by interval iteration: the midpoint; else the lower end (what value iteration from
+            # below gives; also after the optimistic try, whose upper end is the lower one raised on purpose)
+            v = below + 0.5 * (above - below) if converged and not optimistic else below.copy()
+        if steps is None:
+            # the policy from the lower end, which rose to the value from below (as plain value iteration's)
+            q = bell.evaluate(below)
 
-    policy = _policy(model, graph, bell, F, q, v, target, candidates, positive, one, one_witness,
-                     maximize=maximize, nature_max=nature_max, tolerance=min(precision, 1e-6), bounded=steps is not None)
+    # near-optimal choices are first taken within 100 times the lower end's change threshold of the best
+    # (relative; widened only where no attractor choice is found, see _attaining)
+    policy = _policy(model, graph, bell, F, q, below, target, candidates, positive, one, one_witness,
+                     maximize=maximize, nature_max=nature_max, tolerance=BELOW_CHANGE * precision,
+                     bounded=steps is not None)
     np.clip(v, 0.0, 1.0, out=v)  # lower bounds summing to 1 + rounding could push a value past 1
-    bound = 0.5 * float(np.max(above[F] - below[F])) if len(F) and steps is None else 0.0
+    if not len(F) or steps is not None:
+        bound = 0.0
+    elif certify == "below" or optimistic:
+        bound = float(np.max(above[F] - below[F])) if certified else math.inf
+    else:
+        bound = 0.5 * float(np.max(above[F] - below[F]))
     return ReachabilitySolution(
         values=v, policy=policy, iterations=iterations, converged=converged, seconds=time.perf_counter() - started,
         error_bound=bound, below=np.clip(below, 0.0, 1.0), above=np.clip(above, 0.0, 1.0),
@@ -280,6 +359,45 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
                    model.upper[branches], nature_max=nature_max, maximize=maximize, kernels=kernels, free=free)
     bell.choices = choices  # global index of each local choice
     return bell
+
+
+def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
+                   complement: bool, limit: int) -> tuple[int, bool, np.ndarray | None]:
+    """Value iteration from below on ``F`` (``v`` in place, at most ``limit`` sweeps) until no value changes
+    by more than :data:`BELOW_CHANGE` times the precision in a sweep (relative to the larger of the value
+    and :data:`BELOW_FLOOR` when ``relative``; absolute for a ``complement`` precision, whose reference
+    ``1 - value`` the lower vector does not bound from the safe side), then the cheap certificate of an
+    upper end (:func:`_certificate`). Returns (iterations, threshold met, certified upper vector or None)."""
+    rel = relative and not complement
+    iterations, met, _ = bell.run(v, F, limit=limit, tolerance=BELOW_CHANGE * precision, bounded=False,
+                                  relative=rel, floor=BELOW_FLOOR)
+    if not met:
+        return iterations, met, None
+    return iterations, met, _certificate(bell, v, F, precision=precision, relative=relative, complement=complement)
+
+
+def _certificate(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
+                 complement: bool) -> np.ndarray | None:
+    """An upper vector ``U`` within the precision of the lower vector ``v``, proven by ``T(U) <= U``
+    (Knaster-Tarski: then ``U`` lies above the least fixed point, the value; end components or not).
+
+    Tries ``U = min(v + d, 1)`` on ``F`` for ``d`` = 1e-3, 1e-2, 1e-1 and 1 times the precision (times the
+    value, or ``1 - value`` for a ``complement`` precision, when ``relative``; at least
+    :data:`~bmdp_mc.solvers._kernels.UNDERFLOW`), the smallest first; each such ``U`` meets the stopping
+    rule of interval iteration with ``v``. Returns the first that passes, or None (one Bellman application
+    per try: the optimistic step of Hartmanns and Kaminski's optimistic value iteration)."""
+    base = v[F]
+    if not relative:
+        scale = np.ones(len(base))
+    else:
+        scale = (1.0 - base) if complement else base
+    for fraction in (1e-3, 1e-2, 1e-1, 1.0):
+        cand = np.minimum(base + np.maximum(fraction * precision * scale, UNDERFLOW), 1.0)
+        w = v.copy()
+        w[F] = cand
+        if np.all(bell.image(w, F) <= cand * (1.0 + 4 * np.finfo(float).eps)):
+            return w
+    return None
 
 
 def _interval_iteration(model: IMDP, graph: Graph, bell: Bellman, upper: Bellman, below: np.ndarray,
