@@ -7,6 +7,15 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
   fixed policy when nature minimises / maximises it. The pessimistic policy's lower value is the
   optimal pessimistic value, its upper value comes from evaluating the fixed policy with nature
   maximising (the product restricted to the chosen choice at every state, solved again).
+* **Precision.** Every end of a range is a sound bound: a lower end is the value iteration from below
+  (:func:`~bmdp_mc.solvers.ivi.solve_reachability` with ``certify="below"``, always below the exact
+  value; its distance to it is certified only where a cheap check passes), an upper end the upper end of
+  a bracket certified to 1e-6 relative by interval iteration (within :data:`UPPER_ITERATIONS`; past them,
+  the bracket reached so far). :attr:`Plan.errors` gives the certified width at the start (``inf`` for a
+  lower end without certificate). Certifying the lower ends from above
+  as well would cost thousands of sweeps on the warehouse abstractions, whose slowly mixing retry loops
+  leave the upper iterate far above the value long after the lower one has settled (see
+  ``docs/checking.md``).
 * The **start** point (default: the workspace's) gives its triangle ``q0`` and the initial product
   state ``(q0, delta(z0, L(q0)))``.
 
@@ -24,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 import weakref
 from dataclasses import dataclass, field
@@ -38,7 +48,7 @@ from .imdp import IMDP
 from .ltl import to_dfa
 from .npzfile import read_members, typed_meta
 from .product import Product, build_product
-from .solvers.ivi import solve_reachability
+from .solvers.ivi import ReachabilitySolution, solve_reachability
 
 if TYPE_CHECKING:
     from .abstraction import Abstraction
@@ -51,6 +61,7 @@ __all__ = [
     "POLICY_FORMAT",
     "POLICIES",
     "BOUNDED_STEPS",
+    "UPPER_ITERATIONS",
     "plan",
     "load_policy",
     "evaluate_policy",
@@ -63,6 +74,11 @@ __all__ = [
 POLICY_FORMAT = "bmdp_mc-policy/1"
 #: Step bound of the reported step-bounded lower value (abstract steps: hand-overs between triangles).
 BOUNDED_STEPS = 1000
+#: Iterations allowed to certify an upper end (the solver's optimistic try included). Past them the upper end
+#: is the certified one reached so far, with its wider error in :attr:`Plan.errors`: where nature can keep a
+#: fixed policy in a loop that it could also leave (an end component the solver's candidates do not
+#: resolve), the bracket stalls, and iterating on costs time without changing what is certified.
+UPPER_ITERATIONS = 1000
 #: The two policies a plan holds.
 POLICIES: tuple[str, ...] = ("pessimistic", "optimistic")
 
@@ -163,7 +179,9 @@ class HybridPolicy:
 class Plan:
     """The result of :func:`plan`: the DFA, the product, both policies with their value ranges at the
     start, and timings ``seconds`` = {dfa, product, solve, evaluate, total} (``solve``: both optimal
-    policies; ``evaluate``: the fixed-policy evaluations that give the other end of each range)."""
+    policies; ``evaluate``: the fixed-policy evaluations that give the other end of each range).
+    ``errors``: ``{policy: {"lower", "upper"}}``, the certified distance of each end at the start to the
+    exact value (see the module docstring)."""
 
     spec: str
     abstraction: "Abstraction"
@@ -173,6 +191,7 @@ class Plan:
     start: tuple[float, float]
     start_triangle: int
     seconds: dict[str, float]
+    errors: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def pessimistic(self) -> dict[str, float]:
@@ -227,6 +246,8 @@ class Plan:
             "pessimistic": self.pessimistic,
             "optimistic": self.optimistic,
             "bounded": self.bounded,
+            "error_bound": {w: {end: (None if math.isinf(e) else e) for end, e in ends.items()}
+                            for w, ends in self.errors.items()},
             "seconds": dict(self.seconds),
             "warnings": self.warnings,
         }
@@ -269,21 +290,26 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
 
     lower_target = product.accepting
     upper_target = lower_target | (product.model_state == A.unresolved)
-    pess = solve_reachability(product.imdp, lower_target, nature="min", kernels=kernels)
-    opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels)
+    # lower ends from below (sound, see the module docstring), upper ends certified by interval iteration
+    pess = solve_reachability(product.imdp, lower_target, nature="min", kernels=kernels, certify="below")
+    opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels, max_iterations=UPPER_ITERATIONS)
     pess_policy, opt_policy = pess.policy, opt.policy
     t3 = time.perf_counter()
-    pess_upper = evaluate_policy(product.imdp, pess_policy, upper_target, nature="max", kernels=kernels)
-    opt_lower = evaluate_policy(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels)
+    pess_upper = _evaluate(product.imdp, pess_policy, upper_target, nature="max", kernels=kernels,
+                           max_iterations=UPPER_ITERATIONS)
+    opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="below")
     bounded = solve_reachability(restrict(product.imdp, pess_policy), lower_target, nature="min",
                                  steps=BOUNDED_STEPS, kernels=kernels).values
     t4 = time.perf_counter()
 
     absorbing = product.absorbing
     policies = {
-        "pessimistic": PolicyRange(np.where(absorbing, -1, pess_policy), pess.values, pess_upper, bounded),
-        "optimistic": PolicyRange(np.where(absorbing, -1, opt_policy), opt_lower, opt.values),
+        "pessimistic": PolicyRange(np.where(absorbing, -1, pess_policy), pess.below, pess_upper.above, bounded),
+        "optimistic": PolicyRange(np.where(absorbing, -1, opt_policy), opt_lower.below, opt.above),
     }
+    s0 = int(product.initial)
+    errors = {"pessimistic": {"lower": _width(pess, s0), "upper": _width(pess_upper, s0)},
+              "optimistic": {"lower": _width(opt_lower, s0), "upper": _width(opt, s0)}}
     letters = letter_valuations(regions, dfa.propositions)
     accepting = np.zeros(dfa.num_states, dtype=bool)
     accepting[sorted(dfa.accepting)] = True
@@ -305,7 +331,15 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     )
     seconds["total"] = time.perf_counter() - t0
     hybrid.seconds.update(seconds)
-    return Plan(spec, A, dfa, product, hybrid, point, q0, seconds)
+    return Plan(spec, A, dfa, product, hybrid, point, q0, seconds, errors)
+
+
+def _width(solution: ReachabilitySolution, state: int) -> float:
+    """The certified bracket's width at ``state`` (the distance of either end to the exact value); ``inf``
+    where only the lower end is certified."""
+    if solution.error_at(state) == math.inf:
+        return math.inf
+    return float(solution.above[state] - solution.below[state])
 
 
 def restrict(model: IMDP, policy: np.ndarray) -> IMDP:
@@ -332,10 +366,19 @@ def restrict(model: IMDP, policy: np.ndarray) -> IMDP:
 
 
 def evaluate_policy(model: IMDP, policy: np.ndarray, target: np.ndarray, *, nature: str,
-                    kernels: str = "auto") -> np.ndarray:
+                    kernels: str = "auto", certify: str = "both") -> np.ndarray:
     """(n,) probability of reaching ``target`` under the fixed local choice ``policy``, nature
-    minimising (``"min"``) or maximising (``"max"``)."""
-    return solve_reachability(restrict(model, policy), target, nature=nature, kernels=kernels).values
+    minimising (``"min"``) or maximising (``"max"``); ``certify`` as in
+    :func:`~bmdp_mc.solvers.ivi.solve_reachability` (``"below"``: a sound lower bound)."""
+    return _evaluate(model, policy, target, nature=nature, kernels=kernels, certify=certify).values
+
+
+def _evaluate(model: IMDP, policy: np.ndarray, target: np.ndarray, *, nature: str, kernels: str,
+              certify: str = "both", **solver) -> ReachabilitySolution:
+    """The solution of :func:`evaluate_policy` (with its bracket); ``solver``: more keywords of
+    :func:`~bmdp_mc.solvers.ivi.solve_reachability`."""
+    return solve_reachability(restrict(model, policy), target, nature=nature, kernels=kernels, certify=certify,
+                              **solver)
 
 
 def _dead(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:

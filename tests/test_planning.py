@@ -8,7 +8,7 @@ import pytest
 from bmdp_mc.abstraction import build
 from bmdp_mc.errors import BmdpError, PropertyError
 from bmdp_mc.planning import (PolicyFileError, abstraction_digest, evaluate_policy, load_policy,
-                              plan)
+                              plan, restrict)
 from bmdp_mc.solvers.ivi import solve_reachability
 
 CORRIDOR = "models/workspaces/corridor.json"
@@ -59,6 +59,33 @@ def test_fixed_policy_evaluation_reproduces_the_optimal_values(corridor_plan, wh
     values = evaluate_policy(m, choice, target, nature=nature)
     optimal = r.lower if nature == "min" else r.upper
     assert np.allclose(values, optimal, rtol=1e-6, atol=1e-9)
+
+
+def test_range_ends_are_sound_bounds_with_their_errors(corridor_plan):
+    """Each end of the ranges is on the safe side of the value, checked against brackets certified to 1e-9
+    relative: the lower ends below, the upper ends above. The upper ends' certified widths are within
+    2e-6 of the value; a lower end's error is its certified width or unknown (inf, null in the JSON)."""
+    p = corridor_plan
+    m, s0 = p.product.imdp, p.product.initial
+    lower = p.product.accepting
+    upper = lower | (p.product.model_state == p.abstraction.unresolved)
+    pess = solve_reachability(m, lower, nature="min", precision=1e-9)
+    opt = solve_reachability(m, upper, nature="max", precision=1e-9)
+    assert pess.converged and opt.converged
+    assert np.all(p.hybrid.policy("pessimistic").lower <= pess.above)
+    assert np.all(p.hybrid.policy("optimistic").upper >= opt.below)
+    r = p.hybrid.policy("pessimistic")
+    fixed = solve_reachability(restrict(m, np.where(r.choice >= 0, r.choice, 0)), upper, nature="max",
+                               precision=1e-9)
+    assert fixed.converged and np.all(r.upper >= fixed.below)
+    assert p.pessimistic["lower"] > 0.5 and p.pessimistic["lower"] >= pess.below[s0] * (1 - 1e-6)
+    for which, ends in p.errors.items():
+        value = getattr(p, which)
+        assert 0.0 <= ends["upper"] <= 2e-6 * value["upper"]
+        assert ends["lower"] == np.inf or 0.0 <= ends["lower"] <= 2e-6 * value["lower"]
+        shown = p.to_json()["error_bound"][which]
+        assert shown["upper"] == ends["upper"]
+        assert shown["lower"] == (None if ends["lower"] == np.inf else ends["lower"])
 
 
 def test_unknown_atom_lists_region_names(corridor):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 __all__ = ["register", "run", "parse_point"]
@@ -53,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     for name in ("pessimistic", "optimistic"):
         r = getattr(result, name)
         print(f"{name:<12} [{r['lower']:.6g}, {r['upper']:.6g}]  (this policy, nature minimising / maximising)")
+    widths = ", ".join(f"{name} [{_width(e['lower'])}, {_width(e['upper'])}]" for name, e in result.errors.items())
+    print(f"error        {widths}  (certified widths at the start; -: a sound lower bound, width not certified)")
     b = result.bounded
     print(f"bounded      pessimistic lower within {b['steps']} abstract steps: {b['lower']:.6g}")
     print(f"seconds      dfa {s['dfa']:.4f}, product {s['product']:.4f}, solve {s['solve']:.4f}, "
@@ -62,3 +65,8 @@ def run(args: argparse.Namespace) -> int:
     for warning in result.warnings:
         print(f"bmdp-mc plan: warning: {warning}", file=sys.stderr)
     return 0
+
+
+def _width(error: float) -> str:
+    """A certified width for the terminal, ``-`` when there is none."""
+    return "-" if math.isinf(error) else f"{error:.1e}"
