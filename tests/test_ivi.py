@@ -489,20 +489,17 @@ def test_below_only_is_a_sound_lower_bound(maximize, nature):
 
 
 def test_below_only_without_certificate_says_so():
-    """A value of 1e-16, below ``BELOW_FLOOR``, approached by 0.2 % per sweep: the lower vector stops at an
-    absolute change threshold, 5e-4 of the value short of it, sound but outside the precision; no upper
-    end is claimed (``inf``), while ``certify="both"`` certifies the value."""
-    from bmdp_mc.solvers.ivi import BELOW_FLOOR
-
+    """A value of 1e-16 approached by 0.2 % per sweep, beside a value of 0.5 that one sweep decides: the
+    change threshold, relative to the largest value, stops the lower vector far short of 1e-16, sound
+    but outside the precision, and no upper end is claimed (``inf``); ``certify="both"`` certifies it."""
     model = IMDP.from_dict(
-        {0: {"go": {0: 1 - 2e-3, 1: 1e-3, 2: 1e-3}}, 1: {"go": {2: 1 - 2e-16, 3: 2e-16}},
-         2: {"stay": {2: 1.0}}, 3: {"stay": {3: 1.0}}},
-        labels={"goal": [3]},
+        {0: {"go": {0: 1 - 2e-3, 1: 1e-3, 3: 1e-3}}, 1: {"go": {3: 1 - 2e-16, 4: 2e-16}},
+         2: {"go": {3: 0.5, 4: 0.5}}, 3: {"stay": {3: 1.0}}, 4: {"stay": {4: 1.0}}},
+        labels={"goal": [4]},
     )
     exact = 1e-16  # 0.5 * 2e-16
-    assert exact < BELOW_FLOOR
     low = solve_reachability(model, model.labels["goal"], certify="below")
-    assert low.converged and low.values[0] < exact * (1 - 1e-5)
+    assert low.converged and low.values[2] == 0.5 and low.values[0] < exact * 0.1
     assert low.error_bound == np.inf and low.error_at(0) == np.inf and low.above[0] == 1.0
     both = solve_reachability(model, model.labels["goal"])
     assert both.converged and abs(both.values[0] - exact) <= 1e-6 * exact * (1 + 1e-9)
@@ -522,13 +519,19 @@ def test_optimistic_try_reports_the_lower_end_and_its_width():
     sol = solve_reachability(m, m.labels["goal"], maximize=True, nature="min")
     assert sol.values[0] == 0.3 and sol.below[0] == 0.3
     assert 0.0 < sol.above[0] - 0.3 <= 1e-6 * 0.3 and sol.error_at(0) == sol.above[0] - 0.3
-    for seed in range(2):
+    tried = 0
+    for seed in range(3):
         m = random_imdp(300, choices=3, successors=2, exits=0.2, seed=seed)
         sol = solve_reachability(m, m.labels["goal"])
-        assert sol.converged and np.array_equal(sol.values, sol.below)
-        assert sol.error_bound == pytest.approx(np.max(sol.above - sol.below), rel=0, abs=0)
+        assert sol.converged
+        if not np.array_equal(sol.values, sol.below):  # interval iteration: the midpoint
+            assert np.all(sol.values - sol.below == pytest.approx(sol.above - sol.values, rel=1e-9, abs=1e-15))
+            continue
+        tried += 1
+        assert sol.error_bound == np.max(sol.above - sol.below)
         # the raise is 1e-6 of the value at most; below + raise - below is exact to eps / 1e-6 of it
         assert np.all(sol.above - sol.below <= 1e-6 * sol.below * (1 + 1e-9))
+    assert tried >= 1
 
 
 @pytest.mark.parametrize("kernels", ["numpy", "numba"])

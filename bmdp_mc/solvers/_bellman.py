@@ -181,19 +181,18 @@ class Bellman:
         self.sort_choices(np.arange(self.mf), v)
 
     def run(self, v: np.ndarray, states: np.ndarray, *, limit: int, tolerance: float, bounded: bool,
-            relative: bool = False, floor: float = 0.0):
+            relative: bool = False):
         """Iterate ``v[states] = opt_c O-opt_c(v)`` in place: exactly ``limit`` times when ``bounded`` (Jacobi;
         fewer when an iteration changes no value, as every further one would repeat it), else until no
-        value changes by more than ``tolerance`` (when ``relative``: times the larger of the new value and
-        ``floor``; changes below :data:`~bmdp_mc.solvers._kernels.UNDERFLOW` count as none) or ``limit``
+        value changes by more than ``tolerance`` (when ``relative``: times the largest value of ``states``;
+        changes below :data:`~bmdp_mc.solvers._kernels.UNDERFLOW` count as none) or ``limit``
         iterations (Gauss-Seidel in the compiled kernels, Jacobi in the numpy path).
 
         Returns (iterations, converged, q) with ``q`` the choice values of the last iteration."""
         if self.kernels is not None:
             q = np.zeros(self.mf)
             it, conv = self.kernels.run(states, self.co, self.bo, *self._sorted_arrays(), self.rem, v, q,
-                                        self.maximize, self.nature_max, limit, tolerance, bounded, relative,
-                                        floor)
+                                        self.maximize, self.nature_max, limit, tolerance, bounded, relative)
             self._stale = True
             return int(it), bool(conv), q
         self.sort_all(v)
@@ -208,7 +207,8 @@ class Bellman:
                 if not delta.any():
                     return it, True, q
             elif relative:
-                if np.all(delta <= np.maximum(tolerance * np.maximum(np.abs(new), floor), UNDERFLOW)):
+                top = float(np.max(np.abs(new))) if len(new) else 0.0
+                if (float(np.max(delta)) if len(delta) else 0.0) <= max(tolerance * top, UNDERFLOW):
                     return it, True, q
             elif (float(np.max(delta)) if len(delta) else 0.0) <= tolerance:
                 return it, True, q

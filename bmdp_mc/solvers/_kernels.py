@@ -151,22 +151,18 @@ def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, d
 
 
 def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descending, limit, tolerance, bounded,
-        relative=False, floor=0.0):
+        relative=False):
     """Sweeps until no value changes by more than ``tolerance`` in one sweep (when ``relative``: ``tolerance``
-    times the larger of the new value and ``floor``, and changes below :data:`UNDERFLOW` count as none), or
-    exactly ``limit`` sweeps when ``bounded``: fewer when a sweep changes no value to the last bit, since
-    every further sweep would then repeat it exactly.
+    times the largest value of ``states``, and changes below :data:`UNDERFLOW` count as none), or exactly
+    ``limit`` sweeps when ``bounded``: fewer when a sweep changes no value to the last bit, since every
+    further sweep would then repeat it exactly.
 
     Unbounded: Gauss-Seidel sweeps (new values used at once; still monotone from below, to the same least
     fixed point, in fewer sweeps). Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
     Updates ``v`` in place; returns (sweeps done, converged)."""
     out = np.empty(len(states))
-    old = np.empty(len(states) if relative and not bounded else 0)
     it = 0
     while it < limit:
-        if relative and not bounded:
-            for i in range(len(states)):
-                old[i] = v[states[i]]
         change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, descending,
                        not bounded)
         it += 1
@@ -179,13 +175,10 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
             if same:
                 return it, True
         elif relative:
-            met = True
+            top = 0.0
             for i in range(len(states)):
-                new = v[states[i]]
-                if abs(new - old[i]) > max(tolerance * max(abs(new), floor), UNDERFLOW):
-                    met = False
-                    break
-            if met:
+                top = max(top, abs(v[states[i]]))
+            if change <= max(tolerance * top, UNDERFLOW):
                 return it, True
         elif change <= tolerance:
             return it, True

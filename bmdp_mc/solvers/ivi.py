@@ -15,8 +15,8 @@ Algorithm
    keep nature inside ``Y``, is ``Y``). Both are exact; nothing is clamped.
 2. The optimistic try (the optimistic step of Hartmanns and Kaminski's optimistic value iteration):
    value iteration from below alone, for at most :data:`OPTIMISTIC_SWEEPS` sweeps, until no value changes
-   by more than :data:`BELOW_CHANGE` times the precision in a sweep (relative to the value above
-   :data:`BELOW_FLOOR`); then upper candidates just above it, the lower vector raised by 1e-3 to 1 times
+   by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when the
+   precision is relative); then upper candidates just above it, the lower vector raised by 1e-3 to 1 times
    the precision, each accepted only if ``T(U) <= U`` (:func:`_certificate`). Such a ``U`` is above the
    least fixed point of the Bellman operator ``T``, which is the value (Knaster-Tarski; end components
    or not), and within the precision of the lower vector, so the bracket is certified at about half the
@@ -89,12 +89,10 @@ DEFAULT_PRECISION = 1e-6
 #: Brackets narrower than this many times their upper end count as met (floating-point rounding: about 9 ulp).
 ROUNDING = 2e-15
 #: ``certify="below"`` stops when no value changes by more than this times the precision in one sweep
-#: (relative precision: times the value, or times :data:`BELOW_FLOOR` for smaller values).
+#: (relative precision: times the largest value; not each value's own: iterated from below, values such as
+#: 1e-13 on slowly mixing chains, or 1e-150, keep rising by large relative steps for tens of thousands of
+#: sweeps, while the largest values have long settled).
 BELOW_CHANGE = 1e-4
-#: Values below this are held to an absolute change threshold by ``certify="below"``: iterated from below,
-#: values such as 1e-150 (long products of small probabilities) keep rising by large relative steps for
-#: tens of thousands of sweeps, while nothing of practical size depends on them.
-BELOW_FLOOR = 1e-12
 #: ``certify="both"`` first iterates from below alone for at most this many sweeps and tries a certificate of
 #: the upper end (:func:`_certificate`); interval iteration only when that fails.
 OPTIMISTIC_SWEEPS = 256
@@ -364,13 +362,12 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
 def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
                    complement: bool, limit: int) -> tuple[int, bool, np.ndarray | None]:
     """Value iteration from below on ``F`` (``v`` in place, at most ``limit`` sweeps) until no value changes
-    by more than :data:`BELOW_CHANGE` times the precision in a sweep (relative to the larger of the value
-    and :data:`BELOW_FLOOR` when ``relative``; absolute for a ``complement`` precision, whose reference
-    ``1 - value`` the lower vector does not bound from the safe side), then the cheap certificate of an
-    upper end (:func:`_certificate`). Returns (iterations, threshold met, certified upper vector or None)."""
+    by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when
+    ``relative``; absolute for a ``complement`` precision, whose reference ``1 - value`` the lower vector
+    does not bound from the safe side), then the cheap certificate of an upper end (:func:`_certificate`). Returns (iterations, threshold met, certified upper vector or None)."""
     rel = relative and not complement
     iterations, met, _ = bell.run(v, F, limit=limit, tolerance=BELOW_CHANGE * precision, bounded=False,
-                                  relative=rel, floor=BELOW_FLOOR)
+                                  relative=rel)
     if not met:
         return iterations, met, None
     return iterations, met, _certificate(bell, v, F, precision=precision, relative=relative, complement=complement)
