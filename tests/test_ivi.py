@@ -488,10 +488,14 @@ def test_below_only_is_a_sound_lower_bound(maximize, nature):
             assert np.all(sol.above[(sol.below > 0) & (sol.below < 1)] == 1.0)
 
 
-def test_below_only_without_certificate_says_so():
+def test_below_only_certificates(monkeypatch):
     """A value of 1e-16 approached by 0.2 % per sweep, beside a value of 0.5 that one sweep decides: the
-    change threshold, relative to the largest value, stops the lower vector far short of 1e-16, sound
-    but outside the precision, and no upper end is claimed (``inf``); ``certify="both"`` certifies it."""
+    change threshold, relative to the largest value, stops the lower vector far short of 1e-16 (sound,
+    outside the precision). The greedy pair's exact value certifies an upper end that covers the gap;
+    without it (too large for the factorisation) no upper end is claimed: ``inf``. ``certify="both"``
+    certifies the value."""
+    from bmdp_mc.solvers import _certify
+
     model = IMDP.from_dict(
         {0: {"go": {0: 1 - 2e-3, 1: 1e-3, 3: 1e-3}}, 1: {"go": {3: 1 - 2e-16, 4: 2e-16}},
          2: {"go": {3: 0.5, 4: 0.5}}, 3: {"stay": {3: 1.0}}, 4: {"stay": {4: 1.0}}},
@@ -500,10 +504,31 @@ def test_below_only_without_certificate_says_so():
     exact = 1e-16  # 0.5 * 2e-16
     low = solve_reachability(model, model.labels["goal"], certify="below")
     assert low.converged and low.values[2] == 0.5 and low.values[0] < exact * 0.1
-    assert low.error_bound == np.inf and low.error_at(0) == np.inf and low.above[0] == 1.0
+    assert low.above[0] >= exact * (1 - 1e-12) and low.error_at(0) >= exact - low.values[0]
+    assert low.error_bound < 1e-12
+    monkeypatch.setattr(_certify, "PAIR_MAX_TRANSITIONS", 0)
+    bare = solve_reachability(model, model.labels["goal"], certify="below")
+    assert np.array_equal(bare.values, low.values)
+    assert bare.error_bound == np.inf and bare.error_at(0) == np.inf and bare.above[0] == 1.0
     both = solve_reachability(model, model.labels["goal"])
     assert both.converged and abs(both.values[0] - exact) <= 1e-6 * exact * (1 + 1e-9)
     assert low.values[0] <= both.below[0]
+
+
+def test_pair_certificate_on_a_slowly_mixing_chain():
+    """A retry loop left with probability 1e-4 per step (half toward the goal): value iteration from below
+    needs some 10^5 sweeps, the greedy pair's exact value certifies the value after the optimistic try's
+    sweeps, to about 1e-13 (no end component: both ends from the pair), well inside 1e-9 relative."""
+    model = IMDP.from_dict(
+        {0: {"retry": {0: (1 - 2e-4, 1 - 1e-4), 1: (5e-5, 1e-4), 2: (5e-5, 1e-4)}},
+         1: {"stay": {1: 1.0}}, 2: {"stay": {2: 1.0}}},
+        labels={"goal": [1]},
+    )
+    for nature, exact in (("min", 1 / 3), ("max", 2 / 3)):
+        sol = solve_reachability(model, model.labels["goal"], nature=nature, precision=1e-9)
+        assert sol.converged and sol.iterations <= 300
+        assert sol.below[0] <= exact <= sol.above[0] and sol.error_bound <= 1e-11
+        assert abs(sol.values[0] - exact) <= 1e-9 * exact
 
 
 def test_certify_is_checked():

@@ -64,7 +64,8 @@ def test_fixed_policy_evaluation_reproduces_the_optimal_values(corridor_plan, wh
 def test_range_ends_are_sound_bounds_with_their_errors(corridor_plan):
     """Each end of the ranges is on the safe side of the value, checked against brackets certified to 1e-9
     relative: the lower ends below, the upper ends above. The upper ends' certified widths are within
-    2e-6 of the value; a lower end's error is its certified width or unknown (inf, null in the JSON)."""
+    2e-6 of the value; a lower end's error is its certified width (any size: the lower end is what value
+    iteration from below gives) or unknown (inf, null in the JSON)."""
     p = corridor_plan
     m, s0 = p.product.imdp, p.product.initial
     lower = p.product.accepting
@@ -79,10 +80,12 @@ def test_range_ends_are_sound_bounds_with_their_errors(corridor_plan):
                                precision=1e-9)
     assert fixed.converged and np.all(r.upper >= fixed.below)
     assert p.pessimistic["lower"] > 0.5 and p.pessimistic["lower"] >= pess.below[s0] * (1 - 1e-6)
+    # a lower end's certified width reaches the value (the pessimistic one's: within the precision here)
+    assert p.pessimistic["lower"] + p.errors["pessimistic"]["lower"] >= pess.below[s0]
+    assert p.errors["pessimistic"]["lower"] <= 2e-6 * p.pessimistic["lower"]
     for which, ends in p.errors.items():
         value = getattr(p, which)
-        assert 0.0 <= ends["upper"] <= 2e-6 * value["upper"]
-        assert ends["lower"] == np.inf or 0.0 <= ends["lower"] <= 2e-6 * value["lower"]
+        assert 0.0 <= ends["upper"] <= 2e-6 * value["upper"] and ends["lower"] >= 0.0
         shown = p.to_json()["error_bound"][which]
         assert shown["upper"] == ends["upper"]
         assert shown["lower"] == (None if ends["lower"] == np.inf else ends["lower"])

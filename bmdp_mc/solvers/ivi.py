@@ -14,16 +14,19 @@ Algorithm
    and of value 1 (almost-sure reachability: the greatest ``Y`` whose attractor, using only choices that
    keep nature inside ``Y``, is ``Y``). Both are exact; nothing is clamped.
 2. The optimistic try (the optimistic step of Hartmanns and Kaminski's optimistic value iteration):
-   value iteration from below alone, for at most :data:`OPTIMISTIC_SWEEPS` sweeps, until no value changes
+   value iteration from below alone, for at most :data:`OPTIMISTIC_SWEEPS` sweeps (the candidates tried
+   after the first number and again after the second), until no value changes
    by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when the
-   precision is relative); then upper candidates just above it, the lower vector raised by 1e-3 to 1 times
-   the precision, each accepted only if ``T(U) <= U`` (:func:`_certificate`). Such a ``U`` is above the
-   least fixed point of the Bellman operator ``T``, which is the value (Knaster-Tarski; end components
-   or not), and within the precision of the lower vector, so the bracket is certified at about half the
-   cost of iterating both ends; the reported value is then the lower end. Not tried for a
-   ``complement`` precision, nor below :data:`OPTIMISTIC_MIN_PRECISION`.
-3. Otherwise interval iteration (:func:`_interval_iteration`): a lower vector from where the try left it
-   and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in the compiled
+   precision is relative); then upper candidates within the precision above it, each accepted only if
+   ``T(U) <= U`` (:mod:`bmdp_mc.solvers._certify`): the lower vector raised by 1e-3 to 1 times the
+   precision (if the threshold was met), then the exact value of the greedy (controller, nature) pair from one sparse LU
+   factorisation, raised by a multiple of the pair's expected time in the free states. Such a ``U`` is
+   above the least fixed point of the Bellman operator ``T``, which is the value (Knaster-Tarski; end
+   components or not), so the bracket is certified without iterating from above; the reported value is
+   then the lower end. Not tried for a ``complement`` precision, nor below
+   :data:`OPTIMISTIC_MIN_PRECISION`.
+3. Otherwise interval iteration (:func:`_interval_iteration`): a lower vector from 0 again (1 on the
+   value-1 states) and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in the compiled
    kernels (each new value used at once), Jacobi in the numpy path. The lower iterates rise to the least
    fixed point; the upper ones start at a vector ``U`` with ``T(U) <= U`` and keep that property, so they
    stay above it. Nature's sorted order of each choice's successors is kept between sweeps (one order
@@ -39,8 +42,8 @@ Algorithm
 
    With ``certify="below"`` only the lower vector is iterated (:func:`_iterate_below`), to the same
    change threshold as the optimistic try but without a limit: it is a sound lower bound whenever it
-   stops. Its upper end is certified only if a candidate of :func:`_certificate` passes, else it is left
-   at 1 and ``error_bound`` is ``inf``. The planning code uses this for the lower ends of its value
+   stops. Its upper end is certified only if one of the same candidates passes (the pair's at any
+   width), else it is left at 1 and ``error_bound`` is ``inf``. The planning code uses this for the lower ends of its value
    ranges, where a sound lower bound is what is reported and certifying the upper end can cost thousands
    of sweeps (slowly mixing retry loops, see ``docs/checking.md``).
 4. Policy extraction that attains the value, from the choice values at the lower end (which rose to the
@@ -69,13 +72,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..imdp import IMDP, SUM_TOLERANCE
-from . import _kernels
+from . import _certify, _kernels
 from ._bellman import Bellman
 from ._graph import Graph, ranges
 from ._kernels import UNDERFLOW
@@ -93,9 +97,11 @@ ROUNDING = 2e-15
 #: 1e-13 on slowly mixing chains, or 1e-150, keep rising by large relative steps for tens of thousands of
 #: sweeps, while the largest values have long settled).
 BELOW_CHANGE = 1e-4
-#: ``certify="both"`` first iterates from below alone for at most this many sweeps and tries a certificate of
-#: the upper end (:func:`_certificate`); interval iteration only when that fails.
-OPTIMISTIC_SWEEPS = 256
+#: ``certify="both"`` first iterates from below alone and tries certificates of the upper end
+#: (:mod:`bmdp_mc.solvers._certify`) after this many sweeps in all, and again after the next number;
+#: interval iteration only when they fail. (The greedy pair of the warehouse abstractions' products is
+#: optimal after some 300 to 500 sweeps.)
+OPTIMISTIC_SWEEPS = (256, 1024)
 #: ... and only for precisions from this one: a finer candidate's raise is at the level of floating-point
 #: rounding, where a floating-point fixed point of the lower iteration passes ``T(U) <= U`` (up to rounding)
 #: whatever its distance to the value (rounding errors add up along slowly mixing paths).
@@ -247,14 +253,15 @@ def solve_reachability(
     bell = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
     iterations, converged = 0, True
     q = np.zeros(0)
-    below, above, certified, optimistic = v, v, True, False
+    below, above, certified, optimistic, centred = v, v, True, False, False
     if len(F):
         if steps is not None:
             iterations, converged, q = bell.run(v, F, limit=steps, tolerance=0.0, bounded=True)
             below = above = v
         elif certify == "below":
-            iterations, converged, above = _iterate_below(bell, v, F, precision=precision, relative=relative,
-                                                          complement=complement, limit=max_iterations)
+            iterations, converged, above, _ = _iterate_below(bell, v, F, precision=precision, relative=relative,
+                                                             complement=complement, maximize=maximize,
+                                                             limit=max_iterations, within=False)
             certified = above is not None
             if not certified:
                 above = v.copy()
@@ -262,14 +269,23 @@ def solve_reachability(
             below = v
             v = below.copy()
         else:
-            below, found = v, None
-            if not complement and precision >= OPTIMISTIC_MIN_PRECISION:  # the optimistic try first
-                iterations, _, found = _iterate_below(bell, v, F, precision=precision, relative=relative,
-                                                      complement=False, limit=min(OPTIMISTIC_SWEEPS, max_iterations))
+            below, found, centred, start = v, None, False, v.copy()
+            tries = OPTIMISTIC_SWEEPS if not complement and precision >= OPTIMISTIC_MIN_PRECISION else ()
+            for total in tries:  # the optimistic try first
+                more, met, found, centred = _iterate_below(
+                    bell, v, F, precision=precision, relative=relative, complement=False, maximize=maximize,
+                    limit=max(0, min(total, max_iterations) - iterations), within=True,
+                    unique=lambda: _no_end_component(model, graph, F))
+                iterations += more
+                if found is not None or met or iterations >= max_iterations:
+                    break  # certified, or a settled lower vector: more sweeps would not change the candidates
             optimistic = found is not None
             if optimistic:
                 above, converged = found, True
             else:
+                # interval iteration from the start: its extrapolating candidates read the lower vector's
+                # first increments (started from the try's vector, the slow-mixing regress case stalls)
+                v[:] = start
                 upper = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
                 above = v.copy()
                 above[F] = 1.0  # T(1) <= 1: a sound start from above
@@ -278,9 +294,10 @@ def solve_reachability(
                     complement=complement, max_iterations=max_iterations - iterations, nature_max=nature_max)
                 iterations += more
             np.minimum(below, above, out=below)  # rounding can cross them at a state decided to the last bit
-            # certified by interval iteration: the midpoint; else the lower end (what value iteration from
-            # below gives; also after the optimistic try, whose upper end is the lower one raised on purpose)
-            v = below + 0.5 * (above - below) if converged and not optimistic else below.copy()
+            # certified by interval iteration or the pair: the midpoint; else the lower end (what value iteration
+            # from below gives; also after the optimistic try's raised lower vector: its upper end)
+            middle = converged and (centred or not optimistic)
+            v = below + 0.5 * (above - below) if middle else below.copy()
         if steps is None:
             # the policy from the lower end, which rose to the value from below (as plain value iteration's)
             q = bell.evaluate(below)
@@ -293,7 +310,7 @@ def solve_reachability(
     np.clip(v, 0.0, 1.0, out=v)  # lower bounds summing to 1 + rounding could push a value past 1
     if not len(F) or steps is not None:
         bound = 0.0
-    elif certify == "below" or optimistic:
+    elif certify == "below" or (optimistic and not centred):
         bound = float(np.max(above[F] - below[F])) if certified else math.inf
     else:
         bound = 0.5 * float(np.max(above[F] - below[F]))
@@ -360,41 +377,32 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
 
 
 def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
-                   complement: bool, limit: int) -> tuple[int, bool, np.ndarray | None]:
+                   complement: bool, maximize: bool, limit: int, within: bool,
+                   unique: Callable[[], bool] | None = None) -> tuple[int, bool, np.ndarray | None, bool]:
     """Value iteration from below on ``F`` (``v`` in place, at most ``limit`` sweeps) until no value changes
     by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when
     ``relative``; absolute for a ``complement`` precision, whose reference ``1 - value`` the lower vector
-    does not bound from the safe side), then the cheap certificate of an upper end (:func:`_certificate`). Returns (iterations, threshold met, certified upper vector or None)."""
+    does not bound from the safe side), then the cheap certificates of an upper end
+    (:mod:`bmdp_mc.solvers._certify`): the raised lower vector (if the threshold was met), then the greedy
+    pair's exact value (not for a ``complement`` precision), with ``within``: only one within the
+    precision of the lower end. ``unique``: tells whether the fixed point is unique, so that the pair may
+    raise ``v`` too (in place). Returns (iterations, threshold met, certified upper vector or None, whether
+    the pair raised ``v``: then both ends lie about equally far from its exact value)."""
     rel = relative and not complement
     iterations, met, _ = bell.run(v, F, limit=limit, tolerance=BELOW_CHANGE * precision, bounded=False,
                                   relative=rel)
-    if not met:
-        return iterations, met, None
-    return iterations, met, _certificate(bell, v, F, precision=precision, relative=relative, complement=complement)
+    found, centred = None, False
+    if met:
+        found = _certify.raised(bell, v, F, precision=precision, relative=relative, complement=complement)
+    if found is None and not complement:  # the pair needs the greedy choices right, not a settled vector
+        def acceptable(low: np.ndarray, high: np.ndarray) -> bool:
+            return not within or bool(np.all(high - low <= precision * (low if relative else 1.0)))
 
-
-def _certificate(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
-                 complement: bool) -> np.ndarray | None:
-    """An upper vector ``U`` within the precision of the lower vector ``v``, proven by ``T(U) <= U``
-    (Knaster-Tarski: then ``U`` lies above the least fixed point, the value; end components or not).
-
-    Tries ``U = min(v + d, 1)`` on ``F`` for ``d`` = 1e-3, 1e-2, 1e-1 and 1 times the precision (times the
-    value, or ``1 - value`` for a ``complement`` precision, when ``relative``; at least
-    :data:`~bmdp_mc.solvers._kernels.UNDERFLOW`), the smallest first; each such ``U`` meets the stopping
-    rule of interval iteration with ``v``. Returns the first that passes, or None (one Bellman application
-    per try: the optimistic step of Hartmanns and Kaminski's optimistic value iteration)."""
-    base = v[F]
-    if not relative:
-        scale = np.ones(len(base))
-    else:
-        scale = (1.0 - base) if complement else base
-    for fraction in (1e-3, 1e-2, 1e-1, 1.0):
-        cand = np.minimum(base + np.maximum(fraction * precision * scale, UNDERFLOW), 1.0)
-        w = v.copy()
-        w[F] = cand
-        if np.all(bell.image(w, F) <= cand * (1.0 + 4 * np.finfo(float).eps)):
-            return w
-    return None
+        got = _certify.pair(bell, v, F, maximize=maximize, acceptable=acceptable, unique=unique)
+        if got is not None:
+            centred = bool(np.any(got[0][F] > v[F]))
+            v[F], found = got[0][F], got[1]
+    return iterations, met, found, centred
 
 
 def _interval_iteration(model: IMDP, graph: Graph, bell: Bellman, upper: Bellman, below: np.ndarray,
