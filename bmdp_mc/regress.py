@@ -67,6 +67,7 @@ __all__ = [
     "results_json",
     "ENGINES",
     "DEFAULT_TOLERANCE",
+    "PRECISION",
     "judge",
     "within",
     "CASE_KEYS",
@@ -76,6 +77,12 @@ __all__ = [
 ENGINES: tuple[str, ...] = ("native", "storm")
 #: Absolute tolerance of expected values when the manifest sets none.
 DEFAULT_TOLERANCE = 1e-6
+#: Certified relative precision of the native values of a case: a thousand times inside the default
+#: tolerance, so that values and ``--update`` keep their digits, and still within what double precision
+#: certifies on slowly mixing abstractions (rounding, added up over the expected time in the transient
+#: states, about 1e-10 relative on the corridor abstraction: at 1e-10, interval iteration runs for tens of
+#: seconds into its iteration limit there).
+PRECISION = 1e-9
 #: Keys a ``[[case]]`` table may have.
 CASE_KEYS: tuple[str, ...] = (
     "name", "model", "property", "abstraction", "workspace", "density", "triangles", "directions", "spec",
@@ -451,9 +458,8 @@ def run_case(case: Case, abstraction: Any = None) -> CaseResult:
     try:
         model = case.model if case.model is not None else abstraction.imdp
         constants = case_constants(case)
-        # certified far inside any tolerance, so that values and ``--update`` keep their digits
         result = checking.check(model, case.checked_property, engine=case.engine, constants=dict(constants),
-                                precision=1e-10)
+                                precision=PRECISION)
     except Exception as exc:  # reported per case, never aborts the suite
         return replace(_error(case, exc, time.perf_counter() - start), constants=constants)
     seconds = float(result.seconds.get("total", time.perf_counter() - start))

@@ -304,7 +304,7 @@ def test_native_storm_disagreement_from_perturbed_model(tmp_path, capsys):
     from bmdp_mc.cli import main
 
     assert main(["check", str(DATA / "slow_mixing.prism"), 'Pmax=? [F "goal"]', "--engine", "both", "--json",
-                 "--precision", "1e-10"]) == 1  # regress certifies to 1e-10
+                 "--precision", "1e-9"]) == 1  # regress certifies to 1e-9 (regress.PRECISION)
     assert json.loads(capsys.readouterr().out)["max_abs_diff"] == case["max_abs_diff"]
 
 
