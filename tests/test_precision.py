@@ -215,6 +215,55 @@ def test_old_small_value_disagreement_is_flagged(monkeypatch):
     assert abs(result.storm_lower - result.lower) < 1e-8 and result.agrees is False
 
 
+def test_old_small_value_disagreement_exits_1(tmp_path, monkeypatch, capsys):
+    """The command line: Storm's 2.56e-10 against the old native 4.0e-12 of brp-32-2-intervals.pm (issue 18)
+    is a disagreement, exit status 1, with the relative tolerance named; the values reported are native."""
+    pytest.importorskip("stormpy")
+    from bmdp_mc.io.drn import write_drn
+    from bmdp_mc.solvers import storm
+
+    model, _, _ = brp_like(chunks=4, retries=2, loss=Fraction(1, 1000))
+    path = tmp_path / "brp.drn"
+    write_drn(model, path)
+    real = storm.storm_interval
+    assert main(["check", str(path), 'P=? [F "error"]', "--engine", "both", "--json"]) == 0
+    agreed = json.loads(capsys.readouterr().out)
+    assert agreed["agrees"] is True and agreed["error_bound"] <= 1e-6 * agreed["lower"]
+
+    def old(*args, **kwargs):  # Storm's answer scaled as 3.9997e-12 / 2.5596e-10 (the old native error)
+        (low, lp), (high, hp) = real(*args, **kwargs)
+        ratio = 3.9997e-12 / 2.5596e-10
+        return (np.where(low < 0.5, low * ratio, low), lp), (np.where(high < 0.5, high * ratio, high), hp)
+
+    monkeypatch.setattr(storm, "storm_interval", old)
+    assert main(["check", str(path), 'P=? [F "error"]', "--engine", "both"]) == 1
+    out = capsys.readouterr().out
+    assert "DISAGREE" in out and "tolerance 2e-06 relative" in out
+
+
+def external_model(relative: str) -> Path | None:
+    """A file of the external test suites (``BMDP_MC_EXTERNAL_MODELS``, as in test_export_external), if there."""
+    import os
+
+    for folder in os.environ.get("BMDP_MC_EXTERNAL_MODELS", "").split(os.pathsep):
+        if folder and (Path(folder) / relative).is_file():
+            return Path(folder) / relative
+    return None
+
+
+def test_storms_brp_32_2_intervals_small_error_probability(capsys):
+    """Storm's idtmc/brp-32-2-intervals.pm, Pmin [F "error"]: PRISM 4.8.1 and Storm give 2.5596e-10 (the old
+    absolute stopping rule gave 3.9997e-12); certified to 1e-6 relative and agreeing with Storm."""
+    path = external_model("idtmc/brp-32-2-intervals.pm")
+    if path is None:
+        pytest.skip("BMDP_MC_EXTERNAL_MODELS has no idtmc/brp-32-2-intervals.pm")
+    pytest.importorskip("stormpy")
+    assert main(["check", str(path), 'Pmin=? [F "error"]', "--engine", "both", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["lower"] == pytest.approx(2.5596e-10, rel=1e-4) and result["agrees"] is True
+    assert result["max_rel_diff"] <= 2e-6
+
+
 # ---------------------------------------------------------------------- formulas, files
 MODEL = """dtmc
 const int K = 2;

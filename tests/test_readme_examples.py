@@ -50,8 +50,6 @@ CHEAP: dict[str, tuple[int, str | None]] = {
     "--engine both": (0, None),
     "bmdp-mc check models/examples/interval_robot.prism 'R{\"steps\"}min=? [F \"target\" | \"home\"]' --const eps=0.1 "
     "--engine both": (0, None),
-    "bmdp-mc check model.prism 'Pmax=? [F \"a\" & F \"b\"]'":
-        (2, "bmdp-mc check: error: property 'Pmax=? [F \"a\" & F \"b\"]': 'F \"a\" & F \"b\"' reads as (F \"a\") & (F \"b\")"),
     "bmdp-mc dfa 'F(a & X F b)'": (0, "README"),  # stdout exactly as README shows it
     "bmdp-mc dfa 'F a' --json": (0, '{"states": 2, "initial": 0, "accepting": [1], "propositions": ["a"],'),
     "bmdp-mc dfa 'F a' --dot | dot -Tpdf > dfa.pdf": (0, "digraph"),  # the bmdp-mc part of the pipeline
@@ -60,8 +58,7 @@ CHEAP: dict[str, tuple[int, str | None]] = {
     "bmdp-mc regress models/regress/core.toml": (0, "passed, 0 failed"),
 }
 
-#: README shows this example's result, but `check` refuses the formula as ambiguous between bmdp_mc's
-#: and PRISM's LTL precedence until `check` reads PRISM precedence (work in progress elsewhere).
+#: An LTL example whose PRISM reading (the one `check` uses) differs from bmdp_mc's own.
 AMBIGUOUS = ("bmdp-mc check models/examples/robot_grid.prism "
              "'Pmax=? [(!\"windy\" U \"goal\") | (F (\"safe\" & !\"windy\") & F \"goal\")]' --engine both")
 
@@ -163,9 +160,12 @@ def test_example(command, scratch, capsys):
     run_example(command, status, expect, capsys)
 
 
-@pytest.mark.xfail(strict=True, reason="check refuses the formula as ambiguous until it reads PRISM precedence")
-def test_ambiguous_looking_ltl_example(scratch, capsys):
-    run_example(AMBIGUOUS, 0, "lower      0.7777777778", capsys)
+def test_ltl_example_read_with_prisms_precedence(scratch, capsys):
+    """README's LTL example, read PRISM's way, prints what README shows (up to the time line)."""
+    assert main(argv(AMBIGUOUS)) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(readme_output(AMBIGUOUS))
+    assert "DFA of 4 states" in out and "agree" in out
 
 
 @pytest.mark.slow
