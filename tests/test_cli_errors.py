@@ -253,7 +253,8 @@ def test_an_internal_error_is_one_line_exit_3(folder, capsys, monkeypatch):
 
 def test_stdout_closed_early_is_quiet(tmp_path):
     """``bmdp-mc dfa ... | head -1``: no BrokenPipeError traceback, exit 141 (128 + SIGPIPE)."""
-    proc = subprocess.Popen([sys.executable, "-m", "bmdp_mc.cli", "dfa", " & ".join(f"F p{i}" for i in range(1, 9))],
+    # parenthesised: PRISM's precedence reads it the same way, so dfa prints no warning on stderr
+    proc = subprocess.Popen([sys.executable, "-m", "bmdp_mc.cli", "dfa", " & ".join(f"(F p{i})" for i in range(1, 9))],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(ROOT)})
     proc.stdout.readline()
     proc.stdout.close()

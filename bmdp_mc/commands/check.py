@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..checking import AGREEMENT, ENGINES, Result, check, check_file
 from ..errors import PropertyError
+from .argtypes import positive_float
 
 __all__ = ["register", "run", "parse_constants"]
 
@@ -43,7 +44,7 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--engine", choices=ENGINES, default="native", help="solver (default native); both cross-checks with Storm")
     parser.add_argument("--const", metavar="N=V,...", default="", help="constant values in PRISM's syntax, e.g. delta=0.05,K=2")
-    parser.add_argument("--precision", metavar="E", type=_positive, default=None,
+    parser.add_argument("--precision", metavar="E", type=positive_float, default=None,
                         help="certified precision of the native values (default 1e-6), relative unless --absolute")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--relative", dest="relative", action="store_const", const=True, default=None,
@@ -52,16 +53,6 @@ def register(subparsers) -> None:
                       help="the precision is an absolute bound on each value's error")
     parser.add_argument("--json", action="store_true", help="print JSON (one object; a list for a properties file)")
     parser.set_defaults(run=run)
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
 
 
 def parse_constants(text: str) -> dict[str, object]:

@@ -31,10 +31,10 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the DFA of ``args.formula`` as a table, JSON or dot."""
     formula = parse(args.formula)
-    warning = precedence_warning(args.formula)
+    dfa = to_dfa(formula, max_states=args.max_dfa_states)
+    warning = precedence_warning(args.formula)  # after the DFA: bad input stays one line on stderr
     if warning is not None:
         print(f"bmdp-mc dfa: {warning}", file=sys.stderr)
-    dfa = to_dfa(formula, max_states=args.max_dfa_states)
     if args.json:
         print(json.dumps(dfa.as_dict()))
     elif args.dot:
