@@ -7,15 +7,16 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
   fixed policy when nature minimises / maximises it. The pessimistic policy's lower value is the
   optimal pessimistic value, its upper value comes from evaluating the fixed policy with nature
   maximising (the product restricted to the chosen choice at every state, solved again).
-* **Precision.** Every end of a range is a sound bound: a lower end is the value iteration from below
-  (:func:`~bmdp_mc.solvers.ivi.solve_reachability` with ``certify="below"``, always below the exact
-  value; its distance to it is certified only where a cheap check passes), an upper end the upper end of
-  a bracket certified to 1e-6 relative by interval iteration (within :data:`UPPER_ITERATIONS`; past them,
-  the bracket reached so far). :attr:`Plan.errors` gives the certified width at the start (``inf`` for a
-  lower end without certificate). Certifying the lower ends from above
-  as well would cost thousands of sweeps on the warehouse abstractions, whose slowly mixing retry loops
-  leave the upper iterate far above the value long after the lower one has settled (see
-  ``docs/checking.md``).
+* **Precision.** Every end of a range is a sound bound. A lower end is value iteration from below
+  (:func:`~bmdp_mc.solvers.ivi.solve_reachability` with ``certify="below"``), always below the exact
+  value; for the pessimistic policy its distance to it is certified by the greedy pair's exact value (a
+  sparse LU factorisation), for the optimistic one not (``certify="lower"``). An upper end is the upper
+  end of a bracket certified to 1e-6 relative by the solver's optimistic try or interval iteration
+  (within :data:`UPPER_ITERATIONS`; past them, the bracket reached so far). :attr:`Plan.errors` gives
+  the certified widths at the start (``inf`` for a lower end without certificate). Certifying the lower
+  ends by interval iteration would cost thousands of sweeps on the warehouse abstractions, whose slowly
+  mixing retry loops keep the upper iterate far above the value long after the lower one has settled
+  (see ``docs/checking.md``).
 * The **start** point (default: the workspace's) gives its triangle ``q0`` and the initial product
   state ``(q0, delta(z0, L(q0)))``.
 
@@ -290,16 +291,18 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
 
     lower_target = product.accepting
     upper_target = lower_target | (product.model_state == A.unresolved)
-    # lower ends from below (sound, see the module docstring), upper ends certified by interval iteration
+    # lower ends from below (sound, see the module docstring), upper ends certified
     pess = solve_reachability(product.imdp, lower_target, nature="min", kernels=kernels, certify="below")
     opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels, max_iterations=UPPER_ITERATIONS)
     pess_policy, opt_policy = pess.policy, opt.policy
     t3 = time.perf_counter()
-    pess_upper = _evaluate(product.imdp, pess_policy, upper_target, nature="max", kernels=kernels,
-                           max_iterations=UPPER_ITERATIONS)
-    opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="below")
-    bounded = solve_reachability(restrict(product.imdp, pess_policy), lower_target, nature="min",
-                                 steps=BOUNDED_STEPS, kernels=kernels).values
+    pess_chain = restrict(product.imdp, pess_policy)
+    pess_upper = solve_reachability(pess_chain, upper_target, nature="max", kernels=kernels,
+                                    max_iterations=UPPER_ITERATIONS)
+    # the optimistic policy's worst case (it counts on nature's help; not meant to be executed): a sound lower
+    # bound, not certified (its values are tiny and slowly rising, the pair's factorisation costs a second)
+    opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="lower")
+    bounded = solve_reachability(pess_chain, lower_target, nature="min", steps=BOUNDED_STEPS, kernels=kernels).values
     t4 = time.perf_counter()
 
     absorbing = product.absorbing

@@ -582,3 +582,29 @@ def test_bounded_stops_at_a_fixed_point_of_the_sweeps(kernels):
     early = solve_reachability(big, goal, steps=20, kernels=kernels)
     assert early.iterations == 20
     assert np.allclose(early.values, oracle_values(big, goal, steps=20), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("nature", ["min", "max"])
+def test_bounded_solve_equals_full_sweeps(nature):
+    """The compiled step-bounded solve, stopped early once a sweep changes nothing, has the values of all
+    the Jacobi sweeps of the same operator, to the bit."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    from bmdp_mc.solvers._graph import Graph
+    from bmdp_mc.solvers.ivi import _restrict
+
+    m = random_imdp(500, choices=3, successors=3, exits=0.05, zero_fraction=0.3, seed=9)
+    goal = m.labels["goal"]
+    kern = _kernels.compiled()
+    graph = Graph(m, kern)
+    positive = graph.positive(goal, ~goal, maximize=True, nature_max=nature == "max")
+    F = np.flatnonzero(positive & ~goal)
+    for steps in (1, 7, 60, 400):
+        sol = solve_reachability(m, goal, steps=steps, nature=nature, kernels="numba")
+        bell = _restrict(m, graph, F, nature_max=nature == "max", maximize=True, kernels=kern)
+        v, out, q = goal.astype(float), np.empty(len(F)), np.zeros(bell.mf)
+        for _ in range(steps):
+            kern.sweep(F, bell.co, bell.bo, *bell._sorted_arrays(), bell.rem, v, out, q, True, nature == "max")
+            v[F] = out
+        assert np.array_equal(sol.values, np.clip(v, 0.0, 1.0))
+    assert sol.iterations < 400  # the last one stopped early: a sweep changed nothing

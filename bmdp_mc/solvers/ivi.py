@@ -43,8 +43,9 @@ Algorithm
    With ``certify="below"`` only the lower vector is iterated (:func:`_iterate_below`), to the same
    change threshold as the optimistic try but without a limit: it is a sound lower bound whenever it
    stops. Its upper end is certified only if one of the same candidates passes (the pair's at any
-   width), else it is left at 1 and ``error_bound`` is ``inf``. The planning code uses this for the lower ends of its value
-   ranges, where a sound lower bound is what is reported and certifying the upper end can cost thousands
+   width), else it is left at 1 and ``error_bound`` is ``inf``; ``certify="lower"`` tries none (the pair's
+   factorisation costs about a second on the warehouse products). The planning code uses these for the
+   lower ends of its value ranges, where a sound lower bound is what is reported and certifying the upper end can cost thousands
    of sweeps (slowly mixing retry loops, see ``docs/checking.md``).
 4. Policy extraction that attains the value, from the choice values at the lower end (which rose to the
    value from below): on value-1 states the almost-sure witness choices; on the
@@ -107,7 +108,7 @@ OPTIMISTIC_SWEEPS = (256, 1024)
 #: whatever its distance to the value (rounding errors add up along slowly mixing paths).
 OPTIMISTIC_MIN_PRECISION = 1e-12
 #: What ``certify`` accepts: both ends of the bracket certified, or only the lower end (see the module docstring).
-CERTIFY = ("both", "below")
+CERTIFY = ("both", "below", "lower")
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,7 +217,8 @@ def solve_reachability(
     complement : the precision applies to ``1 - value`` (for ``G``, ``W``, ``R`` by duality).
     certify : ``"both"`` (default): interval iteration, both ends of the bracket certified to the precision;
         ``"below"``: value iteration from below only, ``values`` a sound lower bound whose distance to the
-        value is certified only when a cheap upper candidate passes (see the module docstring).
+        value is certified only when a cheap upper candidate passes (see the module docstring);
+        ``"lower"``: the same without trying any candidate (``error_bound`` ``inf``).
     tolerance, max_error : older spellings of an absolute ``precision`` (used when ``precision`` is not given).
     max_iterations : give up (``converged=False``, the bracket still certified) after this many iterations.
     kernels : ``"auto"`` (compiled numba kernels for models from :data:`~bmdp_mc.solvers._kernels.THRESHOLD`
@@ -258,10 +260,11 @@ def solve_reachability(
         if steps is not None:
             iterations, converged, q = bell.run(v, F, limit=steps, tolerance=0.0, bounded=True)
             below = above = v
-        elif certify == "below":
+        elif certify in ("below", "lower"):
             iterations, converged, above, _ = _iterate_below(bell, v, F, precision=precision, relative=relative,
                                                              complement=complement, maximize=maximize,
-                                                             limit=max_iterations, within=False)
+                                                             limit=max_iterations, within=False,
+                                                             candidates=certify == "below")
             certified = above is not None
             if not certified:
                 above = v.copy()
@@ -310,7 +313,7 @@ def solve_reachability(
     np.clip(v, 0.0, 1.0, out=v)  # lower bounds summing to 1 + rounding could push a value past 1
     if not len(F) or steps is not None:
         bound = 0.0
-    elif certify == "below" or (optimistic and not centred):
+    elif certify in ("below", "lower") or (optimistic and not centred):
         bound = float(np.max(above[F] - below[F])) if certified else math.inf
     else:
         bound = 0.5 * float(np.max(above[F] - below[F]))
@@ -378,7 +381,8 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
 
 def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
                    complement: bool, maximize: bool, limit: int, within: bool,
-                   unique: Callable[[], bool] | None = None) -> tuple[int, bool, np.ndarray | None, bool]:
+                   unique: Callable[[], bool] | None = None,
+                   candidates: bool = True) -> tuple[int, bool, np.ndarray | None, bool]:
     """Value iteration from below on ``F`` (``v`` in place, at most ``limit`` sweeps) until no value changes
     by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when
     ``relative``; absolute for a ``complement`` precision, whose reference ``1 - value`` the lower vector
@@ -386,12 +390,15 @@ def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: fl
     (:mod:`bmdp_mc.solvers._certify`): the raised lower vector (if the threshold was met), then the greedy
     pair's exact value (not for a ``complement`` precision), with ``within``: only one within the
     precision of the lower end. ``unique``: tells whether the fixed point is unique, so that the pair may
-    raise ``v`` too (in place). Returns (iterations, threshold met, certified upper vector or None, whether
-    the pair raised ``v``: then both ends lie about equally far from its exact value)."""
+    raise ``v`` too (in place). Without ``candidates``, none is tried. Returns (iterations, threshold met,
+    certified upper vector or None, whether the pair raised ``v``: then both ends lie about equally far
+    from its exact value)."""
     rel = relative and not complement
     iterations, met, _ = bell.run(v, F, limit=limit, tolerance=BELOW_CHANGE * precision, bounded=False,
                                   relative=rel)
     found, centred = None, False
+    if not candidates:
+        return iterations, met, found, centred
     if met:
         found = _certify.raised(bell, v, F, precision=precision, relative=relative, complement=complement)
     if found is None and not complement:  # the pair needs the greedy choices right, not a settled vector
