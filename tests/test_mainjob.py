@@ -72,6 +72,17 @@ def test_plan_and_simulate_cli(abstraction_file, tmp_path, capsys):
     assert "optimistic policy" in capsys.readouterr().out
 
 
+def test_plan_warns_where_prisms_precedence_reads_the_spec_otherwise(abstraction_file, capsys):
+    """``plan --spec`` reads bmdp_mc's own LTL syntax; where PRISM would read the text otherwise, one warning
+    line names both readings (and nothing is refused); a parenthesised spec plans without it."""
+    assert main(["plan", str(abstraction_file), "--spec", "F goal & F goal", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "(F goal) & (F goal) in bmdp_mc" in captured.err
+    assert json.loads(captured.out)["spec"] == "F goal & F goal"
+    assert main(["plan", str(abstraction_file), "--spec", "(F goal) & (F goal)", "--json"]) == 0
+    assert capsys.readouterr().err == ""
+
+
 def test_cli_errors(abstraction_file, tmp_path, capsys):
     assert main(["plan", str(abstraction_file), "--spec", "F p9"]) == 2
     err = capsys.readouterr().err

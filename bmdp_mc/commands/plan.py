@@ -38,8 +38,14 @@ def run(args: argparse.Namespace) -> int:
     from ..atomic import atomic_path, check_output
     from ..planning import plan
 
+    from ..ltl import precedence_warning
+
     check_output(args.output, args.abstraction)
     result = plan(load(args.abstraction), args.spec, start=args.start)
+    # after planning, so that bad input stays one line on stderr; the spec keeps bmdp_mc's reading
+    reading = precedence_warning(args.spec)
+    if reading is not None:
+        print(f"bmdp-mc plan: {reading}", file=sys.stderr)
     if args.output:
         with atomic_path(args.output) as tmp:
             result.save(tmp)
