@@ -22,21 +22,23 @@ COMBOS = [(True, "min"), (True, "max"), (False, "min"), (False, "max")]
 
 
 # ---------------------------------------------------------------------- the oracle
-def polytope_vertices(lo, hi) -> np.ndarray:
-    """Vertices of {lo <= p <= hi, sum p = 1}: all coordinates but one at a bound, the last one fills up."""
+def polytope_vertices(lo, hi, dtype=None) -> np.ndarray:
+    """Vertices of {lo <= p <= hi, sum p = 1}: all coordinates but one at a bound, the last one fills up
+    (rounded to 14 digits to merge duplicates; with a ``dtype``, computed in it and not rounded)."""
     k = len(lo)
+    lo, hi = np.asarray(lo, dtype=dtype), np.asarray(hi, dtype=dtype)
     found = set()
     for free in range(k):
         others = [i for i in range(k) if i != free]
         for bits in itertools.product((0, 1), repeat=k - 1):
-            p = [0.0] * k
+            p = np.zeros(k, dtype=lo.dtype)
             for i, b in zip(others, bits):
                 p[i] = hi[i] if b else lo[i]
-            p[free] = 1.0 - sum(p[i] for i in others)
+            p[free] = 1 - sum(p[i] for i in others)
             if lo[free] - 1e-12 <= p[free] <= hi[free] + 1e-12:
-                found.add(tuple(round(x, 14) for x in p))
+                found.add(tuple(p) if dtype is not None else tuple(round(float(x), 14) for x in p))
     assert found, "empty polytope"
-    return np.array(sorted(found))
+    return np.array(sorted(found), dtype=dtype)
 
 
 def oracle_values(model: IMDP, target, *, constraint=None, maximize=True, nature="min", steps=None,
@@ -71,6 +73,35 @@ def oracle_values(model: IMDP, target, *, constraint=None, maximize=True, nature
         if steps is None and done:
             break
     return v
+
+
+def long_double_values(model: IMDP, target, *, maximize=True, nature="min", max_iterations=100_000) -> np.ndarray:
+    """The game value iteration of :func:`oracle_values` in long double (about 1e-19 per operation instead of
+    1e-16), from 0 until an iteration changes nothing: a reference for brackets of 1e-13, which double
+    precision's rounding, added up along slowly mixing paths, can miss by that much."""
+    import scipy.sparse as sp
+
+    n = model.num_states
+    rows, cols, data, vertex_choice = [], [], [], []
+    for c in range(model.num_choices):
+        b0, b1 = model.branch_offsets[c], model.branch_offsets[c + 1]
+        for p in polytope_vertices(model.lower[b0:b1], model.upper[b0:b1], dtype=np.longdouble):
+            rows += [len(vertex_choice)] * (b1 - b0)
+            cols += list(model.successors[b0:b1])
+            data += list(p)
+            vertex_choice.append(c)
+    Q = sp.csr_matrix((np.array(data, dtype=np.longdouble), (rows, cols)), shape=(len(vertex_choice), n))
+    vc = np.array(vertex_choice)
+    vstart = np.flatnonzero(np.r_[True, vc[1:] != vc[:-1]])
+    nat = np.maximum.reduceat if nature == "max" else np.minimum.reduceat
+    ctl = np.maximum.reduceat if maximize else np.minimum.reduceat
+    v = target.astype(np.longdouble)
+    for _ in range(max_iterations):
+        new = np.where(target, v, ctl(nat(Q @ v, vstart), model.choice_offsets[:-1]))
+        if np.array_equal(new, v):
+            return v
+        v = new
+    raise AssertionError("the long-double reference did not reach its fixed point")
 
 
 def choice_value(model: IMDP, c: int, v: np.ndarray, nature: str) -> float:
@@ -190,7 +221,7 @@ def test_policy_attains_where_naive_argmax_loops(index, nature):
     assert naive_value < sol.values[0] - 0.1  # the first choice loops
     attained = oracle_values(fix_policy(model, sol.policy), goal, nature=nature)[0]
     assert attained == pytest.approx(sol.values[0], abs=1e-9)
-    again = solve_reachability(fix_policy(model, sol.policy), goal, nature=nature)
+    again = solve_reachability(fix_policy(model, sol.policy), goal, nature=nature, tolerance=1e-14)
     assert again.values[0] == pytest.approx(sol.values[0], abs=1e-9)
 
 
@@ -318,6 +349,21 @@ def test_numpy_and_compiled_paths_agree(monkeypatch):
         assert np.abs(va - vb).max() < 1e-9
 
 
+def test_numpy_distributions_sum_to_one_on_large_models():
+    """Nature's distribution per choice sums to 1 to the last bits in the numpy path, however many choices
+    the model has (a prefix sum across all choices lost about eps times their number: 1e-13 at a thousand,
+    which rounding then added up to 1e-13 errors in the values of slowly mixing models)."""
+    from bmdp_mc.solvers._bellman import Bellman
+
+    m = random_imdp(3000, choices=3, successors=4, exits=0.1, zero_fraction=0.3, seed=5)
+    bell = Bellman(m.num_states, m.choice_offsets, m.branch_offsets, m.successors, m.lower, m.upper,
+                   nature_max=False, maximize=True, kernels=None)
+    v = np.random.default_rng(0).random(m.num_states)
+    bell.sort_all(v)
+    mass = np.asarray(bell.P.sum(axis=1)).ravel()
+    assert np.max(np.abs(mass - 1.0)) <= 4 * np.finfo(float).eps
+
+
 def test_bad_arguments():
     m = issue_example()
     goal = m.labels["goal"]
@@ -339,33 +385,38 @@ def test_max_iterations_reports_not_converged():
 
 @pytest.mark.parametrize("maximize, nature", COMBOS)
 def test_certified_error_bound(maximize, nature):
-    """With ``max_error`` the values are proven within it: lower bound <= exact <= lower bound + error_bound."""
+    """The bracket contains the exact value and meets the precision asked for, absolute or relative."""
     for seed in range(3):
         m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
         goal = m.labels["goal"]
-        exact = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-15).values
-        loose = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-4)
-        assert loose.error_bound == np.inf or np.all(exact <= loose.values + loose.error_bound + 1e-12)
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-4, max_error=1e-6)
-        assert sol.error_bound <= 1e-6
-        assert np.all(sol.values <= exact + 1e-12)
-        assert np.all(exact <= sol.values + sol.error_bound + 1e-12)
+        exact = long_double_values(m, goal, maximize=maximize, nature=nature)
+        for precision, relative in ((1e-4, False), (1e-6, False), (1e-3, True), (1e-6, True)):
+            sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=precision, relative=relative)
+            assert sol.converged and (sol.precision, sol.relative) == (precision, relative)
+            assert np.all(sol.below <= exact + 1e-13) and np.all(exact <= sol.above + 1e-13)
+            err = np.abs(sol.values - exact)
+            # the value is the midpoint (interval iteration) or the lower end (optimistic try) of the bracket
+            at = np.array([sol.error_at(s) for s in range(m.num_states)])
+            assert np.all(err <= at + 1e-13) and err.max() <= sol.error_bound + 1e-13
+            allowed = precision * exact if relative else precision
+            assert np.all(err <= allowed + 1e-13)
     for m in small_models(10, seed=51):
         goal = m.labels["goal"]
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-3, max_error=1e-8)
+        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=1e-8, relative=False)
         ref = oracle_values(m, goal, maximize=maximize, nature=nature)
         assert sol.error_bound <= 1e-8
         assert np.all(np.abs(ref - sol.values) <= sol.error_bound + 1e-9)
 
 
-def test_stopping_rule_alone_is_not_a_bound():
-    """Documented behaviour: the absolute-change rule can stop farther than ``tolerance`` from the value."""
+def test_old_keywords_are_absolute_precisions():
+    """``tolerance`` and ``max_error`` (the older keywords) now ask for a certified absolute error."""
     m = random_imdp(2000, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=0)
     goal = m.labels["goal"]
-    exact = solve_reachability(m, goal, tolerance=1e-15).values
-    sol = solve_reachability(m, goal, tolerance=1e-6)
-    assert sol.converged and np.abs(exact - sol.values).max() > 1e-6
-    assert sol.error_bound == np.inf or sol.error_bound >= np.abs(exact - sol.values).max()
+    exact = solve_reachability(m, goal, precision=1e-14, relative=False).values
+    for keywords in ({"tolerance": 1e-6}, {"max_error": 1e-6}):
+        sol = solve_reachability(m, goal, **keywords)
+        assert sol.converged and not sol.relative and sol.precision == 1e-6
+        assert np.abs(exact - sol.values).max() <= 1e-6
 
 
 def test_laws_on_random_models_with_zero_lower_bounds():
@@ -397,7 +448,7 @@ def test_tiny_branches_are_not_rounded_away(nature):
     model = IMDP.from_dict(
         {0: {"a": {0: 1.0 - g - f, 1: g, 2: f}}, 1: {"stay": {1: 1.0}}, 2: {"stay": {2: 1.0}}}, labels={"goal": [1]}
     )
-    sol = solve_reachability(model, model.labels["goal"], nature=nature, tolerance=1e-16)
+    sol = solve_reachability(model, model.labels["goal"], nature=nature, precision=1e-4)
     assert sol.values[0] > 0.0
     assert sol.values[0] == pytest.approx(g / (g + f), rel=1e-3)
 
@@ -415,3 +466,145 @@ def test_policy_separates_values_far_below_the_tolerance(order):
         sol = solve_reachability(model, model.labels["goal"], nature=nature)
         assert model.choice_names(0)[sol.policy[0]] == "better"
         assert sol.values[0] == pytest.approx(2e-50, rel=1e-9)
+
+
+# ---------------------------------------------------------------------- one-sided solves, the optimistic try
+@pytest.mark.parametrize("maximize, nature", COMBOS)
+def test_below_only_is_a_sound_lower_bound(maximize, nature):
+    """``certify="below"``: the values never exceed the exact ones, stop within the change threshold of
+    them, and ``error_bound`` is finite only with an upper end that holds."""
+    for seed in range(3):
+        m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
+        goal = m.labels["goal"]
+        exact = long_double_values(m, goal, maximize=maximize, nature=nature)
+        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, certify="below")
+        assert sol.converged and np.array_equal(sol.values, sol.below)
+        assert np.all(sol.values <= exact + 1e-15)
+        assert np.all(exact - sol.values <= 1e-6 * exact + 1e-15)  # far inside: the threshold is 1e-10
+        assert np.all(exact <= sol.above + 1e-15)
+        if sol.error_bound < np.inf:
+            assert np.all(sol.above - sol.below <= sol.error_bound) and sol.error_bound <= 1e-6
+        else:
+            assert np.all(sol.above[(sol.below > 0) & (sol.below < 1)] == 1.0)
+
+
+def test_below_only_certificates(monkeypatch):
+    """A value of 1e-16 approached by 0.2 % per sweep, beside a value of 0.5 that one sweep decides: the
+    change threshold, relative to the largest value, stops the lower vector far short of 1e-16 (sound,
+    outside the precision). The greedy pair's exact value certifies an upper end that covers the gap;
+    without it (too large for the factorisation) no upper end is claimed: ``inf``. ``certify="both"``
+    certifies the value."""
+    from bmdp_mc.solvers import _certify
+
+    model = IMDP.from_dict(
+        {0: {"go": {0: 1 - 2e-3, 1: 1e-3, 3: 1e-3}}, 1: {"go": {3: 1 - 2e-16, 4: 2e-16}},
+         2: {"go": {3: 0.5, 4: 0.5}}, 3: {"stay": {3: 1.0}}, 4: {"stay": {4: 1.0}}},
+        labels={"goal": [4]},
+    )
+    exact = 1e-16  # 0.5 * 2e-16
+    low = solve_reachability(model, model.labels["goal"], certify="below")
+    assert low.converged and low.values[2] == 0.5 and low.values[0] < exact * 0.1
+    assert low.above[0] >= exact * (1 - 1e-12) and low.error_at(0) >= exact - low.values[0]
+    assert low.error_bound < 1e-12
+    monkeypatch.setattr(_certify, "PAIR_MAX_TRANSITIONS", 0)
+    bare = solve_reachability(model, model.labels["goal"], certify="below")
+    assert np.array_equal(bare.values, low.values)
+    assert bare.error_bound == np.inf and bare.error_at(0) == np.inf and bare.above[0] == 1.0
+    both = solve_reachability(model, model.labels["goal"])
+    assert both.converged and abs(both.values[0] - exact) <= 1e-6 * exact * (1 + 1e-9)
+    assert low.values[0] <= both.below[0]
+
+
+def test_pair_certificate_on_a_slowly_mixing_chain():
+    """A retry loop left with probability 1e-4 per step (half toward the goal): value iteration from below
+    needs some 10^5 sweeps, the greedy pair's exact value certifies the value after the optimistic try's
+    sweeps, to about 1e-13 (no end component: both ends from the pair), well inside 1e-9 relative."""
+    model = IMDP.from_dict(
+        {0: {"retry": {0: (1 - 2e-4, 1 - 1e-4), 1: (5e-5, 1e-4), 2: (5e-5, 1e-4)}},
+         1: {"stay": {1: 1.0}}, 2: {"stay": {2: 1.0}}},
+        labels={"goal": [1]},
+    )
+    for nature, exact in (("min", 1 / 3), ("max", 2 / 3)):
+        sol = solve_reachability(model, model.labels["goal"], nature=nature, precision=1e-9)
+        assert sol.converged and sol.iterations <= 300
+        assert sol.below[0] <= exact <= sol.above[0] and sol.error_bound <= 1e-11
+        assert abs(sol.values[0] - exact) <= 1e-9 * exact
+
+
+def test_certify_is_checked():
+    m = issue_example()
+    with pytest.raises(ValueError, match="certify"):
+        solve_reachability(m, m.labels["goal"], certify="above")
+
+
+def test_optimistic_try_reports_the_lower_end_and_its_width():
+    """Where the optimistic try certifies the bracket, the value is its lower end and ``error_bound`` the
+    widest bracket, within the precision; hand-worked: 0.3 exactly (one Bellman step decides it)."""
+    m = issue_example()
+    sol = solve_reachability(m, m.labels["goal"], maximize=True, nature="min")
+    assert sol.values[0] == 0.3 and sol.below[0] == 0.3
+    assert 0.0 < sol.above[0] - 0.3 <= 1e-6 * 0.3 and sol.error_at(0) == sol.above[0] - 0.3
+    tried = 0
+    for seed in range(3):
+        m = random_imdp(300, choices=3, successors=2, exits=0.2, seed=seed)
+        sol = solve_reachability(m, m.labels["goal"])
+        assert sol.converged
+        if not np.array_equal(sol.values, sol.below):  # interval iteration: the midpoint
+            assert np.all(sol.values - sol.below == pytest.approx(sol.above - sol.values, rel=1e-9, abs=1e-15))
+            continue
+        tried += 1
+        assert sol.error_bound == np.max(sol.above - sol.below)
+        # the raise is 1e-6 of the value at most; below + raise - below is exact to eps / 1e-6 of it
+        assert np.all(sol.above - sol.below <= 1e-6 * sol.below * (1 + 1e-9))
+    assert tried >= 1
+
+
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
+def test_bounded_stops_at_a_fixed_point_of_the_sweeps(kernels):
+    """``F<=k`` stops early once a sweep changes nothing, with exactly the values of all k sweeps."""
+    if kernels == "numba" and not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    m = issue_example()
+    goal = m.labels["goal"]
+    # nature maximising: a then gives the goal 0.6 per step, 1 - 0.4^k, which reaches 1.0 in floating point
+    short = solve_reachability(m, goal, steps=3, nature="max", kernels=kernels)
+    assert short.iterations == 3 and short.values[0] == pytest.approx(1 - 0.4**3, abs=1e-15)
+    long = solve_reachability(m, goal, steps=10**6, nature="max", kernels=kernels)
+    assert long.iterations < 100 and long.values[0] == 1.0
+    again = solve_reachability(m, goal, steps=long.iterations - 1, nature="max", kernels=kernels)
+    assert np.array_equal(long.values, again.values)  # the last sweep changed nothing
+    assert np.array_equal(long.values, oracle_values(m, goal, steps=200, nature="max"))
+    big = random_imdp(40, choices=2, successors=3, exits=0.3, seed=4)
+    goal = big.labels["goal"]
+    sol = solve_reachability(big, goal, steps=5000, kernels=kernels)
+    assert 20 < sol.iterations < 5000
+    assert np.allclose(sol.values, oracle_values(big, goal, steps=sol.iterations), rtol=1e-12, atol=1e-15)
+    early = solve_reachability(big, goal, steps=20, kernels=kernels)
+    assert early.iterations == 20
+    assert np.allclose(early.values, oracle_values(big, goal, steps=20), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("nature", ["min", "max"])
+def test_bounded_solve_equals_full_sweeps(nature):
+    """The compiled step-bounded solve, stopped early once a sweep changes nothing, has the values of all
+    the Jacobi sweeps of the same operator, to the bit."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    from bmdp_mc.solvers._graph import Graph
+    from bmdp_mc.solvers.ivi import _restrict
+
+    m = random_imdp(500, choices=3, successors=3, exits=0.05, zero_fraction=0.3, seed=9)
+    goal = m.labels["goal"]
+    kern = _kernels.compiled()
+    graph = Graph(m, kern)
+    positive = graph.positive(goal, ~goal, maximize=True, nature_max=nature == "max")
+    F = np.flatnonzero(positive & ~goal)
+    for steps in (1, 7, 60, 400):
+        sol = solve_reachability(m, goal, steps=steps, nature=nature, kernels="numba")
+        bell = _restrict(m, graph, F, nature_max=nature == "max", maximize=True, kernels=kern)
+        v, out, q = goal.astype(float), np.empty(len(F)), np.zeros(bell.mf)
+        for _ in range(steps):
+            kern.sweep(F, bell.co, bell.bo, *bell._sorted_arrays(), bell.rem, v, out, q, True, nature == "max")
+            v[F] = out
+        assert np.array_equal(sol.values, np.clip(v, 0.0, 1.0))
+    assert sol.iterations < 400  # the last one stopped early: a sweep changed nothing

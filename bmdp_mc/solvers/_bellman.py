@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._graph import ranges
+from ._kernels import UNDERFLOW
 
 __all__ = ["Bellman"]
 
@@ -53,6 +54,34 @@ def _segmented_argsort(key: np.ndarray, lens: np.ndarray) -> np.ndarray:
         order = np.argsort(mat, axis=1, kind="stable")
         out[idx[valid]] = (S[:, None] + order)[valid]
     return out
+
+
+def _segmented_prefix(values: np.ndarray, lens: np.ndarray) -> np.ndarray:
+    """Exclusive prefix sums of ``values`` within consecutive segments of the given lengths, each segment
+    summed on its own (segments of equal length as the rows of one dense matrix): a cumulative sum over
+    all segments, minus its value at each segment's start, would lose about ``eps`` times the running
+    total (1e-13 on models of a thousand choices) to cancellation."""
+    out = np.zeros(len(values))
+    if len(values) == 0:
+        return out
+    starts = np.zeros(len(lens), dtype=np.int64)
+    np.cumsum(lens[:-1], out=starts[1:])
+    counts = np.bincount(lens)
+    for w in np.flatnonzero(counts):
+        if w < 2:
+            continue
+        idx = starts[lens == w][:, None] + np.arange(w - 1)[None, :]
+        out[idx + 1] = np.cumsum(values[idx], axis=1)
+    return out
+
+
+def _gap_met(low, high, precision, relative, complement, floor) -> bool:
+    """Vectorised :func:`bmdp_mc.solvers._kernels.gap_met` on the brackets of the given states."""
+    if relative:
+        allowed = 2.0 * precision * ((1.0 - high) if complement else low)
+    else:
+        allowed = np.full(len(low), 2.0 * precision)
+    return bool(np.all(high - low <= np.maximum(np.maximum(allowed, floor * high), UNDERFLOW)))
 
 
 class Bellman:
@@ -142,10 +171,7 @@ class Bellman:
         self.perm[pos] = b
         self.succ_perm[pos] = self.succ[b]
         gap = self.gap[b]
-        csum = np.cumsum(gap)
-        first = np.zeros(len(choices), dtype=np.int64)
-        np.cumsum(lens[:-1], out=first[1:])
-        before = csum - gap - np.repeat(csum[first] - gap[first], lens)  # gap mass ahead within the choice
+        before = _segmented_prefix(gap, lens)  # gap mass ahead within the choice
         room = np.repeat(self.rem[choices], lens) - before
         self.P.data[b] = self.lo[b] + np.clip(room, 0.0, gap)
         self.resorted += len(choices)
@@ -154,15 +180,19 @@ class Bellman:
     def sort_all(self, v: np.ndarray) -> None:
         self.sort_choices(np.arange(self.mf), v)
 
-    def run(self, v: np.ndarray, states: np.ndarray, *, limit: int, tolerance: float, bounded: bool):
-        """Iterate ``v[states] = opt_c O-opt_c(v)`` in place (Jacobi): exactly ``limit`` times when ``bounded``,
-        else until the largest absolute change is ``<= tolerance`` or ``limit`` iterations.
+    def run(self, v: np.ndarray, states: np.ndarray, *, limit: int, tolerance: float, bounded: bool,
+            relative: bool = False):
+        """Iterate ``v[states] = opt_c O-opt_c(v)`` in place: exactly ``limit`` times when ``bounded`` (Jacobi;
+        fewer when an iteration changes no value, as every further one would repeat it), else until no
+        value changes by more than ``tolerance`` (when ``relative``: times the largest value of ``states``;
+        changes below :data:`~bmdp_mc.solvers._kernels.UNDERFLOW` count as none) or ``limit``
+        iterations (Gauss-Seidel in the compiled kernels, Jacobi in the numpy path).
 
         Returns (iterations, converged, q) with ``q`` the choice values of the last iteration."""
         if self.kernels is not None:
             q = np.zeros(self.mf)
             it, conv = self.kernels.run(states, self.co, self.bo, *self._sorted_arrays(), self.rem, v, q,
-                                        self.maximize, self.nature_max, limit, tolerance, bounded)
+                                        self.maximize, self.nature_max, limit, tolerance, bounded, relative)
             self._stale = True
             return int(it), bool(conv), q
         self.sort_all(v)
@@ -170,12 +200,44 @@ class Bellman:
         while it < limit:
             q, new = self.apply(v)
             it += 1
-            change = float(np.max(np.abs(new - x))) if len(new) else 0.0
+            delta = np.abs(new - x)
             v[states] = new
             x = new
-            if not bounded and change <= tolerance:
+            if bounded:
+                if not delta.any():
+                    return it, True, q
+            elif relative:
+                top = float(np.max(np.abs(new))) if len(new) else 0.0
+                if (float(np.max(delta)) if len(delta) else 0.0) <= max(tolerance * top, UNDERFLOW):
+                    return it, True, q
+            elif (float(np.max(delta)) if len(delta) else 0.0) <= tolerance:
                 return it, True, q
         return it, bounded, q
+
+    def run_interval(self, upper: "Bellman", low: np.ndarray, high: np.ndarray, states: np.ndarray, *, limit: int,
+                     precision: float, relative: bool, complement: bool, floor: float) -> tuple[int, bool]:
+        """Interval iteration: iterate ``low`` (from below, with this operator's stored orders) and ``high``
+        (from above, with ``upper``'s: the same operator on other vectors) in place until every state's
+        bracket meets the precision (see :func:`bmdp_mc.solvers._kernels.gap_met`) or ``limit`` iterations.
+
+        Gauss-Seidel in the compiled kernels, Jacobi in the numpy path. Returns (iterations, converged)."""
+        if self.kernels is not None:
+            q = np.zeros(self.mf)
+            it, conv = self.kernels.run_interval(
+                states, self.co, self.bo, *self._sorted_arrays(), *upper._sorted_arrays(), self.rem, low, high, q,
+                self.maximize, self.nature_max, limit, precision, relative, complement, floor)
+            self._stale = upper._stale = True
+            return int(it), bool(conv)
+        it = 0
+        self.sort_all(low)
+        upper.sort_all(high)
+        while not _gap_met(low[states], high[states], precision, relative, complement, floor):
+            if it >= limit:
+                return it, False
+            low[states] = self.apply(low)[1]
+            high[states] = upper.apply(high)[1]
+            it += 1
+        return it, True
 
     def image(self, u: np.ndarray, states: np.ndarray) -> np.ndarray:
         """``T(u)`` on the local states (one Jacobi application; ``u`` is not changed)."""

@@ -18,13 +18,17 @@ from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "enabled", "compiled", "for_size", "select"]
+__all__ = ["THRESHOLD", "UNDERFLOW", "enabled", "compiled", "for_size", "select"]
 
 #: Models with at least this many transitions use the compiled kernels (when numba is installed).
 THRESHOLD = 100_000
+#: Brackets narrower than this count as met whatever the precision: relative precision means nothing near
+#: double precision's underflow (1e-308), where values of long products of small probabilities end up.
+UNDERFLOW = 1e-250
 
 _compiled: SimpleNamespace | None = None
-_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "distributions", "attractor", "almost_sure")
+_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "gap_met", "run_interval", "distributions", "attractor",
+          "almost_sure")
 
 
 def enabled() -> bool:
@@ -146,8 +150,12 @@ def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, d
     return change
 
 
-def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descending, limit, tolerance, bounded):
-    """Sweeps until the largest change is ``<= tolerance`` (or exactly ``limit`` sweeps when ``bounded``).
+def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descending, limit, tolerance, bounded,
+        relative=False):
+    """Sweeps until no value changes by more than ``tolerance`` in one sweep (when ``relative``: ``tolerance``
+    times the largest value of ``states``, and changes below :data:`UNDERFLOW` count as none), or exactly
+    ``limit`` sweeps when ``bounded``: fewer when a sweep changes no value to the last bit, since every
+    further sweep would then repeat it exactly.
 
     Unbounded: Gauss-Seidel sweeps (new values used at once; still monotone from below, to the same least
     fixed point, in fewer sweeps). Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
@@ -157,13 +165,62 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
     while it < limit:
         change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, descending,
                        not bounded)
-        if bounded:
-            for i in range(len(states)):
-                v[states[i]] = out[i]
         it += 1
-        if not bounded and change <= tolerance:
+        if bounded:
+            same = True
+            for i in range(len(states)):
+                if out[i] != v[states[i]]:
+                    same = False
+                v[states[i]] = out[i]
+            if same:
+                return it, True
+        elif relative:
+            top = 0.0
+            for i in range(len(states)):
+                top = max(top, abs(v[states[i]]))
+            if change <= max(tolerance * top, UNDERFLOW):
+                return it, True
+        elif change <= tolerance:
             return it, True
     return it, bounded
+
+
+def gap_met(states, low, high, precision, relative, complement, floor):
+    """Whether every state's bracket ``[low, high]`` has midpoint error ``(high - low) / 2`` within the precision:
+    ``precision * ref`` with ``ref`` the bracket's end nearest 0 of the reported quantity (``low`` for the
+    probability, ``1 - high`` for its complement), or ``precision`` when not ``relative``; never below ``floor``
+    times ``high`` (floating-point rounding) nor below :data:`UNDERFLOW`."""
+    for i in range(len(states)):
+        s = states[i]
+        gap = high[s] - low[s]
+        if relative:
+            ref = 1.0 - high[s] if complement else low[s]
+            allowed = 2.0 * precision * ref
+        else:
+            allowed = 2.0 * precision
+        allowed = max(allowed, floor * high[s], UNDERFLOW)
+        if not gap <= allowed:
+            return False
+    return True
+
+
+def run_interval(states, co, bo, succ_l, lo_l, gap_l, perm_l, succ_u, lo_u, gap_u, perm_u, rem, low, high, q,
+                 maximize, descending, limit, precision, relative, complement, floor):
+    """Interval iteration: Gauss-Seidel sweeps of ``low`` (from below) and ``high`` (from above, a vector with
+    ``T(high) <= high``), each with its own stored orders, until :func:`gap_met` or ``limit`` sweeps.
+
+    Returns (sweeps done, converged)."""
+    out = np.empty(len(states))
+    it = 0
+    if gap_met(states, low, high, precision, relative, complement, floor):
+        return it, True
+    while it < limit:
+        sweep(states, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, out, q, maximize, descending, True)
+        sweep(states, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, out, q, maximize, descending, True)
+        it += 1
+        if gap_met(states, low, high, precision, relative, complement, floor):
+            return it, True
+    return it, False
 
 
 def distributions(bo, succ_s, lo_s, gap_s, perm, rem, pdata):

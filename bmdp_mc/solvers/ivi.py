@@ -13,19 +13,42 @@ Algorithm
    give a ``[0, u]`` successor no mass: the states of value > 0 (a positive attractor of the target)
    and of value 1 (almost-sure reachability: the greatest ``Y`` whose attractor, using only choices that
    keep nature inside ``Y``, is ``Y``). Both are exact; nothing is clamped.
-2. Value iteration from below on the remaining states, starting from 0 there and 1 on the value-1 states:
-   ``x(s) <- opt_c O-opt_c(x)``, Gauss-Seidel in the compiled kernels (each new value used at once),
-   Jacobi in the numpy path. The iterates increase
-   monotonically to the least fixed point, which is the value. Nature's sorted order of each choice's
-   successors is kept between sweeps and re-sorted only where it changed.
-3. Stopping rule: the largest absolute change of one sweep ``<= tolerance`` (Storm's criterion with
-   ``relative`` off). This is a stopping threshold, not an error bound: on slowly mixing models the
-   distance to the value can be larger than ``tolerance``. Then a certificate is tried: ``U = values +
-   delta`` (clipped at 1) is an upper bound of the value if ``T(U) <= U`` (the value is the least fixed
-   point of the Bellman operator ``T``, so it lies below every such ``U``; this holds with end components
-   too). The smallest ``delta`` in 2, 20, 200 times the tolerance that passes is ``error_bound`` (inf if
-   none does); with ``max_error`` the solver keeps iterating until one ``<= max_error`` passes.
-4. Policy extraction that attains the value: on value-1 states the almost-sure witness choices; on the
+2. The optimistic try (the optimistic step of Hartmanns and Kaminski's optimistic value iteration):
+   value iteration from below alone, for at most :data:`OPTIMISTIC_SWEEPS` sweeps (the candidates tried
+   after the first number and again after the second), until no value changes
+   by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when the
+   precision is relative); then upper candidates within the precision above it, each accepted only if
+   ``T(U) <= U`` (:mod:`bmdp_mc.solvers._certify`): the lower vector raised by 1e-3 to 1 times the
+   precision (if the threshold was met), then the exact value of the greedy (controller, nature) pair from one sparse LU
+   factorisation, raised by a multiple of the pair's expected time in the free states. Such a ``U`` is
+   above the least fixed point of the Bellman operator ``T``, which is the value (Knaster-Tarski; end
+   components or not), so the bracket is certified without iterating from above; the reported value is
+   then the lower end. Not tried for a ``complement`` precision, nor below
+   :data:`OPTIMISTIC_MIN_PRECISION`.
+3. Otherwise interval iteration (:func:`_interval_iteration`): a lower vector from 0 again (1 on the
+   value-1 states) and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in the compiled
+   kernels (each new value used at once), Jacobi in the numpy path. The lower iterates rise to the least
+   fixed point; the upper ones start at a vector ``U`` with ``T(U) <= U`` and keep that property, so they
+   stay above it. Nature's sorted order of each choice's successors is kept between sweeps (one order
+   per vector) and re-sorted only where it changed. It stops when every state's bracket is within the
+   precision, ``above - below <= 2 * precision * below`` (relative, the default: 1e-6) or ``<= 2 *
+   precision`` (absolute); the reported value is the midpoint, so ``error_bound`` (half the widest
+   bracket) is a proven bound. Where end components stall the upper vector, certified candidates
+   replace it (extrapolated lower values made constant on strongly connected stalled sets; deflation of
+   end components to their best exit), each accepted only if ``T(candidate) <= candidate``; without end
+   components the lower vector may be raised to an extrapolated candidate with ``T(candidate) >=
+   candidate``. If both ends stop moving without meeting, the solve ends unconverged with the honest
+   bracket.
+
+   With ``certify="below"`` only the lower vector is iterated (:func:`_iterate_below`), to the same
+   change threshold as the optimistic try but without a limit: it is a sound lower bound whenever it
+   stops. Its upper end is certified only if one of the same candidates passes (the pair's at any
+   width), else it is left at 1 and ``error_bound`` is ``inf``; ``certify="lower"`` tries none (the pair's
+   factorisation costs about a second on the warehouse products). The planning code uses these for the
+   lower ends of its value ranges, where a sound lower bound is what is reported and certifying the upper end can cost thousands
+   of sweeps (slowly mixing retry loops, see ``docs/checking.md``).
+4. Policy extraction that attains the value, from the choice values at the lower end (which rose to the
+   value from below): on value-1 states the almost-sure witness choices; on the
    others, for a maximising controller, among the choices within a relative ``eps`` of the best (values
    of fine abstractions can be far below any absolute tolerance), a positive
    attractor toward the value-1 states (nature minimising: choices where nature cannot avoid progress;
@@ -37,6 +60,8 @@ Algorithm
 Step-bounded ``F<=k`` / ``U<=k``: exactly ``k`` Jacobi iterations from the indicator of the target (only
 value-0 states are fixed; value-1 states are not, their bounded value can be smaller); the returned
 policy is the greedy choice of the last iteration, i.e. the optimal first decision with ``k`` steps to go.
+A sweep that changes no value (to the last bit) is a fixed point of the sweeps, so the iteration stops
+there: the remaining ones would repeat it exactly.
 
 Both the precomputation and the sweeps are vectorised numpy/scipy; on models from
 :data:`bmdp_mc.solvers._kernels.THRESHOLD` transitions, compiled numba kernels are used instead when numba
@@ -48,15 +73,42 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
-from ..imdp import IMDP
-from . import _kernels
+from ..imdp import IMDP, SUM_TOLERANCE
+from . import _certify, _kernels
 from ._bellman import Bellman
 from ._graph import Graph, ranges
+from ._kernels import UNDERFLOW
 
-__all__ = ["ReachabilitySolution", "solve_reachability", "solve_interval"]
+__all__ = ["DEFAULT_PRECISION", "ReachabilitySolution", "resolve_precision", "solve_reachability", "solve_interval",
+           "solve_next"]
+
+
+#: Default precision of unbounded values: relative, as Storm's and PRISM's default.
+DEFAULT_PRECISION = 1e-6
+#: Brackets narrower than this many times their upper end count as met (floating-point rounding: about 9 ulp).
+ROUNDING = 2e-15
+#: ``certify="below"`` stops when no value changes by more than this times the precision in one sweep
+#: (relative precision: times the largest value; not each value's own: iterated from below, values such as
+#: 1e-13 on slowly mixing chains, or 1e-150, keep rising by large relative steps for tens of thousands of
+#: sweeps, while the largest values have long settled).
+BELOW_CHANGE = 1e-4
+#: ``certify="both"`` first iterates from below alone and tries certificates of the upper end
+#: (:mod:`bmdp_mc.solvers._certify`) after this many sweeps in all, and again after the next number;
+#: interval iteration only when they fail. (The greedy pair of the warehouse abstractions' products is
+#: optimal after some 300 to 500 sweeps.)
+OPTIMISTIC_SWEEPS = (256, 1024)
+#: ... and only for precisions from this one: a finer candidate's raise is at the level of floating-point
+#: rounding, where a floating-point fixed point of the lower iteration passes ``T(U) <= U`` (up to rounding)
+#: whatever its distance to the value (rounding errors add up along slowly mixing paths).
+OPTIMISTIC_MIN_PRECISION = 1e-12
+#: What ``certify`` accepts: both ends of the bracket certified, or only the lower end (see the module docstring).
+CERTIFY = ("both", "below", "lower")
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,16 +117,27 @@ class ReachabilitySolution:
 
     Attributes
     ----------
-    values : (n,) probability per state.
+    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]`` when interval
+        iteration certified it; its lower end, the value iteration from below, when the optimistic try did
+        (its upper end is the lower one raised on purpose), when not ``converged``, and with
+        ``certify="below"``.
     policy : (n,) local choice index (``0..k_s-1``) per state: an optimal memoryless policy attaining ``values``
         (for step-bounded properties: the optimal first decision with all ``steps`` to go).
-    iterations : Bellman iterations performed.
-    converged : the stopping rule was met (always True for step-bounded properties).
+    iterations : Bellman iterations performed (sweeps of the lower vector; in interval iteration one iteration
+        updates both ends of the bracket).
+    converged : the bracket met the precision at every state (always True for step-bounded properties).
+        False when ``max_iterations`` ran out, or when both ends reached fixed points of the iteration
+        without meeting (end components the candidates of :func:`_interval_iteration` do not resolve):
+        ``error_bound`` then says how far apart they are.
     seconds : wall-clock time of the whole solve, precomputation included.
-    error_bound : a proven bound on ``|values - exact value|`` at every state (up to floating-point rounding):
-        ``values`` are a lower bound and ``values + error_bound`` an upper bound, certified by checking that
-        this upper vector ``U`` satisfies ``T(U) <= U``; ``inf`` where no certificate was found, 0 for
-        step-bounded properties and wherever the qualitative precomputation decides everything.
+    error_bound : a proven bound on ``|values - exact value|`` over all states (up to floating-point
+        rounding): half the widest bracket (the widest one where ``values`` is the lower end; ``inf`` when
+        ``certify="below"`` certified no upper end); 0 for step-bounded properties and wherever the
+        qualitative precomputation decides everything.
+    below, above : (n,) the certified bracket: ``below <= exact value <= above`` at every state.
+    precision, relative : the precision asked for: when ``converged``, every state's
+        ``|values - exact| <= precision * exact`` (``relative``; of ``1 - exact`` when solved with
+        ``complement``) or ``<= precision`` (absolute).
     """
 
     values: np.ndarray
@@ -83,6 +146,20 @@ class ReachabilitySolution:
     converged: bool
     seconds: float
     error_bound: float = math.inf
+    below: np.ndarray | None = None
+    above: np.ndarray | None = None
+    precision: float = DEFAULT_PRECISION
+    relative: bool = True
+
+    def error_at(self, state: int) -> float:
+        """The certified bound on ``|values[state] - exact value|``: the larger distance from ``values`` to an
+        end of the bracket there (half the bracket at a midpoint); ``inf`` where no upper end was certified."""
+        if self.below is None or self.above is None:
+            return self.error_bound
+        if self.error_bound == math.inf and self.above[state] > self.below[state]:
+            return math.inf
+        value = float(self.values[state])
+        return max(float(self.above[state]) - value, value - float(self.below[state]))
 
 
 def _mask(model: IMDP, mask, name: str) -> np.ndarray:
@@ -90,6 +167,20 @@ def _mask(model: IMDP, mask, name: str) -> np.ndarray:
     if arr.dtype != bool or arr.shape != (model.num_states,):
         raise ValueError(f"{name} must be a bool mask of shape ({model.num_states},), got {arr.dtype} {arr.shape}")
     return arr
+
+
+def resolve_precision(precision: float | None, relative: bool | None, *, tolerance: float | None = None,
+                      max_error: float | None = None) -> tuple[float, bool]:
+    """(precision, relative) from the keywords of :func:`solve_reachability`: ``precision`` (relative unless
+    ``relative=False``), else ``max_error`` or ``tolerance`` (absolute unless ``relative=True``), else
+    :data:`DEFAULT_PRECISION` relative."""
+    for value, default_relative in ((precision, True), (max_error, False), (tolerance, False)):
+        if value is not None:
+            value = float(value)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"precision must be a finite number > 0, got {value!r}")
+            return value, default_relative if relative is None else bool(relative)
+    return DEFAULT_PRECISION, True if relative is None else bool(relative)
 
 
 def solve_reachability(
@@ -100,10 +191,14 @@ def solve_reachability(
     steps: int | None = None,
     maximize: bool = True,
     nature: str = "min",
-    tolerance: float = 1e-10,
+    tolerance: float | None = None,
     max_iterations: int = 1_000_000,
     max_error: float | None = None,
     kernels: str = "auto",
+    precision: float | None = None,
+    relative: bool | None = None,
+    complement: bool = False,
+    certify: str = "both",
 ) -> ReachabilitySolution:
     """Optimal probability of ``constraint U target`` (``F target`` when ``constraint`` is None).
 
@@ -116,11 +211,16 @@ def solve_reachability(
     maximize : the controller maximises (Pmax) or minimises (Pmin) the probability.
     nature : ``"min"``: nature resolves the intervals to minimise the probability; ``"max"``: to maximise it.
         For Pmax, ``"min"`` is Storm's ROBUST and ``"max"`` its COOPERATIVE; for Pmin the other way round.
-    tolerance : stop when no state's value changes by more than this in one iteration (unbounded only).
-    max_iterations : give up (``converged=False``) after this many iterations.
-    max_error : if given (unbounded only), keep iterating with ever smaller tolerance until the values are
-        *proven* within ``max_error`` of the exact value (``error_bound <= max_error``), or ``max_iterations``.
-        Without it, the solver stops by ``tolerance`` alone and only tries a cheap certificate.
+    precision : certified error of every unbounded value: ``|values - exact| <= precision * exact`` when
+        ``relative`` (the default, with precision :data:`DEFAULT_PRECISION`), else ``<= precision``.
+    relative : relative (default) or absolute precision.
+    complement : the precision applies to ``1 - value`` (for ``G``, ``W``, ``R`` by duality).
+    certify : ``"both"`` (default): interval iteration, both ends of the bracket certified to the precision;
+        ``"below"``: value iteration from below only, ``values`` a sound lower bound whose distance to the
+        value is certified only when a cheap upper candidate passes (see the module docstring);
+        ``"lower"``: the same without trying any candidate (``error_bound`` ``inf``).
+    tolerance, max_error : older spellings of an absolute ``precision`` (used when ``precision`` is not given).
+    max_iterations : give up (``converged=False``, the bracket still certified) after this many iterations.
     kernels : ``"auto"`` (compiled numba kernels for models from :data:`~bmdp_mc.solvers._kernels.THRESHOLD`
         transitions when numba is installed), ``"numba"`` (compiled whenever numba is installed: for
         repeated solves in one process, once loaded) or ``"numpy"``.
@@ -130,6 +230,9 @@ def solve_reachability(
         raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
     if steps is not None and (int(steps) != steps or steps < 0):
         raise ValueError(f"steps must be a non-negative integer or None, got {steps!r}")
+    if certify not in CERTIFY:
+        raise ValueError(f"certify must be one of {', '.join(CERTIFY)}, got {certify!r}")
+    precision, relative = resolve_precision(precision, relative, tolerance=tolerance, max_error=max_error)
     n = model.num_states
     target = _mask(model, target, "target")
     constraint = np.ones(n, dtype=bool) if constraint is None else _mask(model, constraint, "constraint")
@@ -150,25 +253,99 @@ def solve_reachability(
 
     F = np.flatnonzero(free)
     bell = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
-    iterations, converged, bound = 0, True, 0.0
+    iterations, converged = 0, True
     q = np.zeros(0)
+    below, above, certified, optimistic, centred = v, v, True, False, False
     if len(F):
-        limit = steps if steps is not None else max_iterations
-        iterations, converged, q = bell.run(v, F, limit=limit, tolerance=tolerance, bounded=steps is not None)
-        if steps is None:
-            if converged:
-                bound, iterations = _certify(bell, v, F, tolerance, iterations, max_iterations, max_error)
+        if steps is not None:
+            iterations, converged, q = bell.run(v, F, limit=steps, tolerance=0.0, bounded=True)
+            below = above = v
+        elif certify in ("below", "lower"):
+            iterations, converged, above, _ = _iterate_below(bell, v, F, precision=precision, relative=relative,
+                                                             complement=complement, maximize=maximize,
+                                                             limit=max_iterations, within=False,
+                                                             candidates=certify == "below")
+            certified = above is not None
+            if not certified:
+                above = v.copy()
+                above[F] = 1.0  # no certificate: only the trivial upper bound
+            below = v
+            v = below.copy()
+        else:
+            below, found, centred, start = v, None, False, v.copy()
+            tries = OPTIMISTIC_SWEEPS if not complement and precision >= OPTIMISTIC_MIN_PRECISION else ()
+            for total in tries:  # the optimistic try first
+                more, met, found, centred = _iterate_below(
+                    bell, v, F, precision=precision, relative=relative, complement=False, maximize=maximize,
+                    limit=max(0, min(total, max_iterations) - iterations), within=True,
+                    unique=lambda: _no_end_component(model, graph, F))
+                iterations += more
+                if found is not None or met or iterations >= max_iterations:
+                    break  # certified, or a settled lower vector: more sweeps would not change the candidates
+            optimistic = found is not None
+            if optimistic:
+                above, converged = found, True
             else:
-                bound = math.inf
-            q = bell.evaluate(v)  # choice values at the final vector, for the policy
+                # interval iteration from the start: its extrapolating candidates read the lower vector's
+                # first increments (started from the try's vector, the slow-mixing regress case stalls)
+                v[:] = start
+                upper = _restrict(model, graph, F, nature_max=nature_max, maximize=maximize, kernels=kernels)
+                above = v.copy()
+                above[F] = 1.0  # T(1) <= 1: a sound start from above
+                more, converged = _interval_iteration(
+                    model, graph, bell, upper, below, above, F, precision=precision, relative=relative,
+                    complement=complement, max_iterations=max_iterations - iterations, nature_max=nature_max)
+                iterations += more
+            np.minimum(below, above, out=below)  # rounding can cross them at a state decided to the last bit
+            # certified by interval iteration or the pair: the midpoint; else the lower end (what value iteration
+            # from below gives; also after the optimistic try's raised lower vector: its upper end)
+            middle = converged and (centred or not optimistic)
+            v = below + 0.5 * (above - below) if middle else below.copy()
+        if steps is None:
+            # the policy from the lower end, which rose to the value from below (as plain value iteration's)
+            q = bell.evaluate(below)
 
-    policy = _policy(model, graph, bell, F, q, v, target, candidates, positive, one, one_witness,
-                     maximize=maximize, nature_max=nature_max, tolerance=tolerance, bounded=steps is not None)
+    # near-optimal choices are first taken within 100 times the lower end's change threshold of the best
+    # (relative; widened only where no attractor choice is found, see _attaining)
+    policy = _policy(model, graph, bell, F, q, below, target, candidates, positive, one, one_witness,
+                     maximize=maximize, nature_max=nature_max, tolerance=BELOW_CHANGE * precision,
+                     bounded=steps is not None)
     np.clip(v, 0.0, 1.0, out=v)  # lower bounds summing to 1 + rounding could push a value past 1
+    if not len(F) or steps is not None:
+        bound = 0.0
+    elif certify in ("below", "lower") or (optimistic and not centred):
+        bound = float(np.max(above[F] - below[F])) if certified else math.inf
+    else:
+        bound = 0.5 * float(np.max(above[F] - below[F]))
     return ReachabilitySolution(
         values=v, policy=policy, iterations=iterations, converged=converged, seconds=time.perf_counter() - started,
-        error_bound=bound,
+        error_bound=bound, below=np.clip(below, 0.0, 1.0), above=np.clip(above, 0.0, 1.0),
+        precision=precision, relative=relative,
     )
+
+
+def solve_next(model: IMDP, target: np.ndarray, *, maximize: bool = True, nature: str = "min",
+               kernels: str = "auto") -> ReachabilitySolution:
+    """Optimal probability of ``X target``: the next state satisfies ``target`` (one exact Bellman step from
+    the indicator of ``target`` at every state; ``error_bound`` 0)."""
+    started = time.perf_counter()
+    if nature not in ("min", "max"):
+        raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
+    target = _mask(model, target, "target")
+    kernels = _kernels.select(kernels, model.num_transitions)
+    graph = Graph(model, kernels)
+    everything = np.arange(model.num_states)
+    bell = _restrict(model, graph, everything, nature_max=nature == "max", maximize=maximize, kernels=kernels)
+    indicator = target.astype(np.float64)
+    bell.sort_all(indicator)
+    q = bell.evaluate(indicator)
+    best = bell.state_values(q)
+    rep = np.repeat(np.arange(model.num_states), np.diff(bell.co))
+    sign = 1.0 if maximize else -1.0
+    policy = _argext(sign * q, bell.co, sign * best, rep)
+    values = np.clip(best, 0.0, 1.0)
+    return ReachabilitySolution(values=values, policy=policy, iterations=1, converged=True,
+                                seconds=time.perf_counter() - started, error_bound=0.0, below=values, above=values)
 
 
 def solve_interval(model: IMDP, target: np.ndarray, **kwargs) -> tuple[ReachabilitySolution, ReachabilitySolution]:
@@ -202,33 +379,241 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
     return bell
 
 
-def _certify(bell: Bellman, v: np.ndarray, F: np.ndarray, tolerance: float, iterations: int,
-             max_iterations: int, max_error: float | None) -> tuple[float, int]:
-    """A sound error bound for the lower vector ``v`` (the check of optimistic value iteration).
+def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
+                   complement: bool, maximize: bool, limit: int, within: bool,
+                   unique: Callable[[], bool] | None = None,
+                   candidates: bool = True) -> tuple[int, bool, np.ndarray | None, bool]:
+    """Value iteration from below on ``F`` (``v`` in place, at most ``limit`` sweeps) until no value changes
+    by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when
+    ``relative``; absolute for a ``complement`` precision, whose reference ``1 - value`` the lower vector
+    does not bound from the safe side), then the cheap certificates of an upper end
+    (:mod:`bmdp_mc.solvers._certify`): the raised lower vector (if the threshold was met), then the greedy
+    pair's exact value (not for a ``complement`` precision), with ``within``: only one within the
+    precision of the lower end. ``unique``: tells whether the fixed point is unique, so that the pair may
+    raise ``v`` too (in place). Without ``candidates``, none is tried. Returns (iterations, threshold met,
+    certified upper vector or None, whether the pair raised ``v``: then both ends lie about equally far
+    from its exact value)."""
+    rel = relative and not complement
+    iterations, met, _ = bell.run(v, F, limit=limit, tolerance=BELOW_CHANGE * precision, bounded=False,
+                                  relative=rel)
+    found, centred = None, False
+    if not candidates:
+        return iterations, met, found, centred
+    if met:
+        found = _certify.raised(bell, v, F, precision=precision, relative=relative, complement=complement)
+    if found is None and not complement:  # the pair needs the greedy choices right, not a settled vector
+        def acceptable(low: np.ndarray, high: np.ndarray) -> bool:
+            return not within or bool(np.all(high - low <= precision * (low if relative else 1.0)))
 
-    ``v`` comes from value iteration from below, so ``v <= value``. The value is the least fixed point of the
-    Bellman operator ``T`` (with the qualitatively decided states fixed), hence below every ``U`` with
-    ``T(U) <= U`` (Knaster-Tarski), end components or not. Tries ``U = min(v + delta, 1)`` for ``delta`` =
-    2, 20, 200, ... times the tolerance, up to ``max_error`` (default: 200 times the tolerance). With
-    ``max_error`` given and no such ``U`` found, iterates further with a tenth of the tolerance and tries
-    again, until ``max_iterations``. Returns (bound or inf, iterations).
+        got = _certify.pair(bell, v, F, maximize=maximize, acceptable=acceptable, unique=unique)
+        if got is not None:
+            centred = bool(np.any(got[0][F] > v[F]))
+            v[F], found = got[0][F], got[1]
+    return iterations, met, found, centred
+
+
+def _interval_iteration(model: IMDP, graph: Graph, bell: Bellman, upper: Bellman, below: np.ndarray,
+                        above: np.ndarray, F: np.ndarray, *, precision: float, relative: bool, complement: bool,
+                        max_iterations: int, nature_max: bool) -> tuple[int, bool]:
+    """Narrow the bracket ``below <= value <= above`` on ``F`` in place until it meets the precision.
+
+    ``below`` rises by value iteration from below, ``above`` falls by value iteration from a vector with
+    ``T(above) <= above`` (every iterate keeps that property, so it stays above the least fixed point, the
+    value). Where end components let ``above`` stall at a larger fixed point, or it falls slowly, a
+    candidate is tried after each round on the stalled states: the limit of ``below`` extrapolated from its
+    last two increments (a geometric tail), raised by a small fraction of the precision, made constant
+    (its maximum) on every strongly connected set of stalled states, and capped by ``above``; it replaces
+    ``above`` only if ``T(candidate) <= candidate`` (Knaster-Tarski: then it is above the least fixed point
+    too). If that fails, the end components of the stalled states are deflated (Haddad and Monmege;
+    Baier et al.'s interval iteration): on each maximal set in which the controller has choices at which
+    nature can (nature maximising) or must (minimising) keep the mass inside, ``above`` is lowered to the
+    best value of a choice that leaves it, the candidate again accepted only if ``T(candidate) <=
+    candidate``. Where no end component exists among the states ``F`` (the fixed point is then unique),
+    ``below`` may likewise be raised to the extrapolated limit lowered by a fraction of the precision,
+    accepted only if ``T(candidate) >= candidate`` (then it is below the unique fixed point). Returns
+    (iterations, converged).
     """
-    slack = 4 * np.finfo(float).eps
-    limit = max_error if max_error is not None else 200 * max(tolerance, 1e-15)
+    iterations, chunk, unique = 0, 64, None
+    args = dict(precision=precision, relative=relative, complement=complement, floor=ROUNDING)
     while True:
-        base = v[F]
-        delta = 2 * max(tolerance, 1e-15)
-        while delta <= limit * (1 + 1e-9):
-            u = v.copy()
-            u[F] = np.minimum(base + delta, 1.0)
-            if np.all(bell.image(u, F) <= u[F] + slack):
-                return float(np.max(u[F] - base)), iterations
-            delta *= 10
-        if max_error is None or iterations >= max_iterations or tolerance < 1e-16:
-            return math.inf, iterations
-        tolerance /= 10
-        more, _, _ = bell.run(v, F, limit=max_iterations - iterations, tolerance=tolerance, bounded=False)
-        iterations += more
+        before, low_before = above[F].copy(), below[F].copy()
+        it, converged = bell.run_interval(upper, below, above, F, limit=min(chunk, max_iterations - iterations), **args)
+        iterations += it
+        if converged or iterations >= max_iterations:
+            return iterations, converged
+        # two more sweeps: the last two increments of ``below`` extrapolate its geometric tail
+        steps = [below[F].copy()]
+        for _ in range(2):
+            it, converged = bell.run_interval(upper, below, above, F, limit=1, **args)
+            iterations += it
+            if converged:
+                return iterations, converged
+            steps.append(below[F].copy())
+        d1, d2 = steps[1] - steps[0], steps[2] - steps[1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.clip(np.where(d1 > 0, d2 / d1, 0.0), 0.0, 1.0 - 1e-12)
+        guess = steps[2] + d2 * r / (1.0 - r)
+        if unique is None:
+            unique = _no_end_component(model, graph, F)
+        raised_low = unique and _raise_below(bell, below, above, F, guess, precision=precision, relative=relative,
+                                             complement=complement)
+        improved = _try_candidate(model, upper, below, above, F, before, guess, precision=precision,
+                                  relative=relative, complement=complement) or raised_low
+        deflated = False
+        if not improved:
+            improved = deflated = _deflate(model, graph, upper, below, above, F, before, nature_max=nature_max)
+        if not improved and np.array_equal(before, above[F]) and np.array_equal(low_before, below[F]):
+            return iterations, False  # both ends at fixed points to the last bit: iterating cannot help
+        chunk = 16 if deflated else min(2 * chunk, 4096)  # deflation works best repeated often
+
+
+def _try_candidate(model: IMDP, upper: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray,
+                   before: np.ndarray, guess: np.ndarray, *, precision: float, relative: bool,
+                   complement: bool) -> bool:
+    """Replace ``above`` by a smaller certified upper vector where it stalls (see :func:`_interval_iteration`)."""
+    lo, hi = below[F], above[F]
+    gap = hi - lo
+    stalled = (before - hi) <= 0.01 * gap
+    stalled &= gap > 0
+    if not stalled.any():
+        return False
+    scale = precision * (((1.0 - lo) if complement else lo) if relative else np.ones(len(lo)))
+    local = np.full(model.num_states, -1, dtype=np.int64)
+    S = F[stalled]
+    local[S] = np.arange(len(S))
+    # edges between stalled states along any branch that can carry mass
+    co, bo = model.choice_offsets, model.branch_offsets
+    choices = ranges(co[S], co[S + 1] - co[S])
+    lens = bo[choices + 1] - bo[choices]
+    branches = ranges(bo[choices], lens)
+    src = np.repeat(np.repeat(np.arange(len(S)), co[S + 1] - co[S]), lens)
+    dst = local[model.successors[branches]]
+    keep = (dst >= 0) & (model.upper[branches] > 0)
+    graph = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(len(S), len(S)))
+    _, comp = connected_components(graph, directed=True, connection="strong")
+    for fraction in (0.0, 1e-6, 1e-3, 0.1):  # the smallest raise that verifies: well inside the precision
+        raised = np.maximum(guess[stalled], lo[stalled]) + fraction * scale[stalled]
+        top = np.full(comp.max() + 1, -np.inf)
+        np.maximum.at(top, comp, raised)
+        cand = hi.copy()
+        cand[stalled] = np.minimum(hi[stalled], top[comp])
+        w = above.copy()
+        w[F] = cand
+        image = upper.image(w, F)
+        if np.all(image <= cand * (1.0 + 4 * np.finfo(float).eps)):
+            above[F] = cand
+            return True
+    return False
+
+
+def _no_end_component(model: IMDP, graph: Graph, F: np.ndarray, rounds: int = 64) -> bool:
+    """True when no set of states of ``F`` can be kept forever by some choice and some distribution of nature
+    (peeling states without such a choice, at most ``rounds`` times; False when undecided)."""
+    inside = np.zeros(model.num_states, dtype=bool)
+    inside[F] = True
+    for _ in range(rounds):
+        can = graph.stays(inside, True) & inside[graph.cs]
+        keep = np.zeros(model.num_states, dtype=bool)
+        keep[graph.cs[can]] = True
+        keep &= inside
+        if not keep.any():
+            return True
+        if np.array_equal(keep, inside):
+            return False
+        inside = keep
+    return False
+
+
+def _raise_below(bell: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray, guess: np.ndarray, *,
+                 precision: float, relative: bool, complement: bool) -> bool:
+    """Raise ``below`` toward the extrapolated limit ``guess`` where ``T(candidate) >= candidate`` (sound only
+    with a unique fixed point, see :func:`_interval_iteration`)."""
+    lo, hi = below[F], above[F]
+    scale = precision * (((1.0 - lo) if complement else lo) if relative else np.ones(len(lo)))
+    for fraction in (1e-6, 1e-3, 0.1):
+        cand = np.maximum(lo, np.minimum(guess - fraction * scale, hi))
+        if np.array_equal(cand, lo):
+            return False
+        w = below.copy()
+        w[F] = cand
+        if np.all(bell.image(w, F) >= cand * (1.0 - 4 * np.finfo(float).eps)):
+            below[F] = cand
+            return True
+    return False
+
+
+def _stalled(below: np.ndarray, above: np.ndarray, F: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """Local mask of the states of ``F`` whose upper end fell by less than 1 % of their bracket in a round."""
+    gap = above[F] - below[F]
+    return ((before - above[F]) <= 0.01 * gap) & (gap > 0)
+
+
+def _deflate(model: IMDP, graph: Graph, upper: Bellman, below: np.ndarray, above: np.ndarray, F: np.ndarray,
+             before: np.ndarray, *, nature_max: bool) -> bool:
+    """Lower ``above`` on the end components of the stalled states to their best exit (see
+    :func:`_interval_iteration`); keep it only if ``T(candidate) <= candidate``."""
+    n = model.num_states
+    inside = np.zeros(n, dtype=bool)
+    inside[F[_stalled(below, above, F, before)]] = True
+    if not inside.any():
+        return False
+    bo, succ = model.branch_offsets, model.successors
+    comp = np.full(n, -1, dtype=np.int64)
+    while True:
+        states = np.flatnonzero(inside)
+        local = np.full(n, -1, dtype=np.int64)
+        local[states] = np.arange(len(states))
+        ch = ranges(model.choice_offsets[states], graph.k[states])
+        if not comp[states].min() >= 0:  # first round: one component, the whole set
+            comp[states] = 0
+        # choices whose mass nature can (max) or must (min) keep inside their state's component
+        lens = graph.blen[ch]
+        br = ranges(bo[ch], lens)
+        starts = np.zeros(len(ch), dtype=np.int64)
+        np.cumsum(lens[:-1], out=starts[1:])
+        own = np.repeat(comp[graph.cs[ch]], lens)
+        inn = (comp[succ[br]] == own) & inside[succ[br]]
+        lo_in = np.add.reduceat(np.where(inn, model.lower[br], 0.0), starts)
+        hi_in = np.add.reduceat(np.where(inn, model.upper[br], 0.0), starts)
+        lo_out = np.add.reduceat(np.where(inn, 0.0, model.lower[br]), starts)
+        hi_out = np.add.reduceat(np.where(inn, 0.0, model.upper[br]), starts)
+        if nature_max:
+            stay = (lo_out == 0) & ((hi_out == 0) | (hi_in >= 1.0 - SUM_TOLERANCE))
+        else:
+            stay = (hi_out == 0) | ((lo_out == 0) & (lo_in >= 1.0 - SUM_TOLERANCE))
+        keep_br = np.repeat(stay, lens) & inn & (model.upper[br] > 0)
+        src = local[np.repeat(graph.cs[ch], lens)[keep_br]]
+        dst = local[succ[br][keep_br]]
+        g = sp.csr_matrix((np.ones(len(src)), (src, dst)), shape=(len(states), len(states)))
+        _, label = connected_components(g, directed=True, connection="strong")
+        has_stay = np.zeros(len(states), dtype=bool)
+        has_stay[local[graph.cs[ch[stay]]]] = True
+        new_comp = np.where(has_stay, label, -1)
+        # a state stays only if some staying choice keeps it in its new component: iterate until stable
+        if np.array_equal(new_comp, comp[states]):
+            break
+        comp[:] = -1
+        comp[states] = new_comp
+        inside[states[new_comp < 0]] = False
+        if not inside.any():
+            return False
+    states = np.flatnonzero(inside)
+    # best exit per component: the largest value at ``above`` of a choice that does not stay
+    q = upper.evaluate(above)
+    value = np.full(model.num_choices, -np.inf)
+    value[upper.choices] = q
+    exits = ch[~stay]
+    best = np.full(int(comp.max()) + 1, 0.0)
+    np.maximum.at(best, comp[graph.cs[exits]], value[exits])
+    w = above.copy()
+    w[states] = np.minimum(above[states], best[comp[states]])
+    if np.array_equal(w, above):
+        return False
+    image = upper.image(w, F)
+    if np.all(image <= w[F] * (1.0 + 4 * np.finfo(float).eps)):
+        above[F] = w[F]
+        return True
+    return False
 
 
 def _first_per_state(states: np.ndarray, choices: np.ndarray, out: np.ndarray) -> None:
