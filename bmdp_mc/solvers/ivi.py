@@ -99,9 +99,9 @@ ROUNDING = 2e-15
 #: sweeps, while the largest values have long settled).
 BELOW_CHANGE = 1e-4
 #: ``certify="both"`` first iterates from below alone and tries certificates of the upper end
-#: (:mod:`bmdp_mc.solvers._certify`) after this many sweeps in all, and again after the next number;
-#: interval iteration only when they fail. (The greedy pair of the warehouse abstractions' products is
-#: optimal after some 300 to 500 sweeps.)
+#: (:mod:`bmdp_mc.solvers._certify`) after this many sweeps in all, again after the next number, and once
+#: more when the lower vector has settled (slowly mixing chains); interval iteration only when they fail.
+#: (The greedy pair of the warehouse abstractions' products is optimal after some 300 to 500 sweeps.)
 OPTIMISTIC_SWEEPS = (256, 1024)
 #: ... and only for precisions from this one: a finer candidate's raise is at the level of floating-point
 #: rounding, where a floating-point fixed point of the lower iteration passes ``T(U) <= U`` (up to rounding)
@@ -273,7 +273,7 @@ def solve_reachability(
             v = below.copy()
         else:
             below, found, centred, start = v, None, False, v.copy()
-            tries = OPTIMISTIC_SWEEPS if not complement and precision >= OPTIMISTIC_MIN_PRECISION else ()
+            tries = OPTIMISTIC_SWEEPS + (max_iterations,) if not complement and precision >= OPTIMISTIC_MIN_PRECISION else ()
             for total in tries:  # the optimistic try first
                 more, met, found, centred = _iterate_below(
                     bell, v, F, precision=precision, relative=relative, complement=False, maximize=maximize,
