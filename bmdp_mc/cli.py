@@ -41,6 +41,7 @@ COMMANDS: tuple[str, ...] = (
     "dfa",
     "abstract",
     "validate",
+    "refine",
     "plan",
     "simulate",
     "run",

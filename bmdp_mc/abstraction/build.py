@@ -26,7 +26,7 @@ from ..workspace import Workspace, load_workspace
 from .chain import DIRECTION_COUNTS, nearest_in_table, node_table, triangle_chain
 from .controllers import TIME_WEIGHT, solve_batch
 from .entry import (
-    DELTA, FACTOR, FIRST, PRUNE, RATIO, WINDOW, Landing, TriangleGeometry, domain_corners, domain_planes, edge_breaks,
+    DELTA, FACTOR, FIRST, PRUNE, RATIO, START_RADIUS, WINDOW, Landing, TriangleGeometry, domain_corners, domain_planes, edge_breaks,
     entry_limits, entry_samples, fine_lattice, interval_samples, landing_solve, point_limits, start_samples,
     state_intervals,
 )
@@ -57,8 +57,11 @@ class AbstractionError(BmdpError, ValueError):
     """Build options that cannot give an abstraction (the message names the culprit)."""
 
 
-def entry_states(tri: Triangulation, h: float) -> EntryStates:
-    """Number the entry states: per triangle, per edge with a free neighbour (local order), per segment."""
+def entry_states(tri: Triangulation, h: float,
+                 breaks: Callable[[int, int, float], np.ndarray] | None = None) -> EntryStates:
+    """Number the entry states: per triangle, per edge with a free neighbour (local order), per segment.
+    ``breaks(q, k, length)`` gives the segment boundaries of edge ``k`` of ``q`` (default: graded,
+    :func:`~.entry.edge_breaks`; both triangles of an edge must get mirrored boundaries)."""
     n = tri.num_triangles
     pts = tri.points
     rows = []
@@ -68,10 +71,11 @@ def entry_states(tri: Triangulation, h: float) -> EntryStates:
             if tri.neighbors[q, k] < 0:
                 continue
             a, b = pts[q, k], pts[q, (k + 1) % 3]
-            breaks = edge_breaks(float(np.hypot(*(b - a))), h)
-            bounds = np.concatenate([[-np.inf], breaks, [np.inf]])
+            length = float(np.hypot(*(b - a)))
+            breaks_k = edge_breaks(length, h) if breaks is None else breaks(q, k, length)
+            bounds = np.concatenate([[-np.inf], breaks_k, [np.inf]])
             first[q, k] = len(rows)
-            rows += [(q, k, s, bounds[s], bounds[s + 1]) for s in range(len(breaks) + 1)]
+            rows += [(q, k, s, bounds[s], bounds[s + 1]) for s in range(len(breaks_k) + 1)]
     arr = np.array(rows, dtype=float).reshape(-1, 5)
     return EntryStates(
         triangle=arr[:, 0].astype(np.int64), edge=arr[:, 1].astype(np.int64), segment=arr[:, 2].astype(np.int64),
@@ -86,12 +90,12 @@ def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: fl
     corners = pts[q]
     breaks, first, planes = [], np.full(3, -1, dtype=np.int64), []
     for k in range(3):
-        a, b = corners[k], corners[(k + 1) % 3]
-        breaks.append(edge_breaks(float(np.hypot(*(b - a))), h))
         r = int(nb[q, k])
         if r < 0:
+            breaks.append(np.zeros(0))
             planes.append(None)
             continue
+        breaks.append(states.breaks(q, k))
         j = int(np.flatnonzero(nb[r] == q)[0])
         first[k] = states.first[r, j]
         planes.append(domain_planes(pts[r], nb[r] >= 0, delta))
@@ -132,29 +136,41 @@ def _solve_triangles(
         if not edges:
             intervals.append([])
             continue
-        solved = _landings(dom, chain, g, done, free, h=h, sigma=sigma, umax=umax, directions=directions,
-                           failure=failure, unresolved=unresolved)
-        hf = h / FACTOR
-        per_state = []
-        for e, lo, hi in states[t]:
-            rows = _nonempty(entry_samples(solved[0], g.corners, e, lo, hi, delta, hf), solved[0], g.corners, e, lo,
-                             hi, delta)
-            limits = entry_limits(g, free, e, lo, hi, delta, hf, failure, unresolved)
-            per_state.append([state_intervals(*interval_samples(x, rows, limits), unresolved) for x in solved])
-        intervals.append(per_state)
+        solved = landings(dom, chain.nodes, g, done, free, h=h, sigma=sigma, umax=umax, directions=directions,
+                          failure=failure, unresolved=unresolved)
+        intervals.append([entry_rows(solved, g, free, e, lo, hi, delta, h / FACTOR, failure, unresolved)
+                          for e, lo, hi in states[t]])
         if start is not None and start[0] == t:
-            near = start_samples(solved[0], start[1], 1.5 * h)
-            limits = point_limits(g, free, start[1], hf, failure, unresolved)
-            start_rows = [state_intervals(*interval_samples(x, near, limits), unresolved) for x in solved]
+            start_rows = point_rows(solved, g, free, start[1], h, failure, unresolved)
     return nodes, policies, intervals, start_rows
 
 
-def _landings(domain: np.ndarray, chain, geom: TriangleGeometry, policies: list[np.ndarray], free: object, *,
-              h: float, sigma: float, umax: float, directions: int, failure: int, unresolved: int) -> list:
-    """The :class:`~.entry.Landing` of each of a triangle's controllers (coarse direction indices)."""
+def entry_rows(solved: list[Landing], geom: TriangleGeometry, free: object, edge: int, lo: float, hi: float,
+               delta: float, hf: float, failure: int, unresolved: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per landing of ``solved`` (one per action), the (successors, lo, hi) of the entry state of ``edge``
+    between positions ``lo`` and ``hi`` along it."""
+    rows = _nonempty(entry_samples(solved[0], geom.corners, edge, lo, hi, delta, hf), solved[0], geom.corners, edge,
+                     lo, hi, delta)
+    limits = entry_limits(geom, free, edge, lo, hi, delta, hf, failure, unresolved)
+    return [state_intervals(*interval_samples(x, rows, limits), unresolved) for x in solved]
+
+
+def point_rows(solved: list[Landing], geom: TriangleGeometry, free: object, point: np.ndarray, h: float,
+               failure: int, unresolved: int, radius: float = START_RADIUS
+               ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per landing of ``solved``, the (successors, lo, hi) of a start state at ``point``: the fine
+    nodes within ``radius`` h and the immediate exits within a fine spacing."""
+    near = start_samples(solved[0], point, radius * h)
+    limits = point_limits(geom, free, point, h / FACTOR, failure, unresolved)
+    return [state_intervals(*interval_samples(x, near, limits), unresolved) for x in solved]
+
+
+def landings(domain: np.ndarray, nodes: np.ndarray, geom: TriangleGeometry, policies: list[np.ndarray], free: object,
+             *, h: float, sigma: float, umax: float, directions: int, failure: int, unresolved: int) -> list[Landing]:
+    """The :class:`~.entry.Landing` of each of a triangle's controllers (direction indices at its coarse ``nodes``)."""
     frame = {"h": h, "origin": np.array(ORIGIN) * h}
     fine = fine_lattice(domain, free, directions=directions, **frame)
-    lookup = nearest_in_table(node_table(chain.nodes, domain, **frame), fine.points, **frame)
+    lookup = nearest_in_table(node_table(nodes, domain, **frame), fine.points, **frame)
     return [landing_solve(fine, geom, free, p[lookup].astype(np.int64), directions=directions, sigma=sigma,
                           umax=umax, failure=failure, unresolved=unresolved) for p in policies]
 
@@ -166,11 +182,10 @@ def landing_chain(abstraction: Abstraction, q: int, action: int) -> Landing:
     sigma, umax = float(A.workspace.robot.sigma), float(A.workspace.robot.umax)
     geom = A.geometry(q)
     dom = domain_corners(geom.corners, geom.interior, delta)
-    chain = triangle_chain(dom, h=h, sigma=sigma, umax=umax, directions=int(A.options["directions"]),
-                           origin=tuple(np.array(ORIGIN) * h))
     with one_blas_thread():
-        return _landings(dom, chain, geom, [A.node_policy(q, action)], A.workspace.free, h=h, sigma=sigma, umax=umax,
-                         directions=int(A.options["directions"]), failure=A.failure, unresolved=A.unresolved)[0]
+        return landings(dom, A.chain_nodes(q), geom, [A.node_policy(q, action)], A.workspace.free, h=h, sigma=sigma,
+                        umax=umax, directions=int(A.options["directions"]), failure=A.failure,
+                        unresolved=A.unresolved)[0]
 
 
 def _nonempty(rows: np.ndarray, fine: Landing, corners: np.ndarray, edge: int, lo: float, hi: float, delta: float) -> np.ndarray:
@@ -278,6 +293,7 @@ def build(
             "ratio": RATIO,
             "prune": PRUNE,
             "window": WINDOW,
+            "start_radius": START_RADIUS,
             "time_weight": TIME_WEIGHT,
             "batch": BATCH,
         },

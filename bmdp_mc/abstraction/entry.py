@@ -58,7 +58,7 @@ from .montecarlo import edge_frames
 from .sparse_lu import solve_many
 
 __all__ = [
-    "DELTA", "FACTOR", "FIRST", "RATIO", "PRUNE", "WINDOW", "domain_planes", "domain_corners", "edge_breaks",
+    "DELTA", "FACTOR", "FIRST", "RATIO", "PRUNE", "WINDOW", "START_RADIUS", "MIN_START_RADIUS", "domain_planes", "domain_corners", "edge_breaks",
     "segment_of", "TriangleGeometry", "FineLattice", "fine_lattice", "landing_columns", "landing_keys", "Landing",
     "landing_solve", "entry_samples", "start_samples", "entry_limits", "point_limits", "interval_samples",
     "state_intervals",
@@ -76,6 +76,10 @@ RATIO = 2.0
 PRUNE = 1e-7
 #: Half-width, in fine spacings, of the window along a side around a lattice arm's exit point.
 WINDOW = 1.0
+#: Radius, in lattice spacings ``h``, around the start point of the fine nodes behind the start state's
+#: intervals (refinement shrinks it down to :data:`MIN_START_RADIUS`: 1.5 fine spacings).
+START_RADIUS = 1.5
+MIN_START_RADIUS = START_RADIUS / FACTOR
 
 
 def domain_planes(corners: np.ndarray, interior: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:

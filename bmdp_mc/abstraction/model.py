@@ -17,7 +17,7 @@ from ..imdp import IMDP
 from ..triangulation import Triangulation
 from ..workspace import Workspace
 from .chain import direction_vectors, nearest_in_table, node_table
-from .entry import domain_corners, domain_planes, edge_breaks, segment_of
+from .entry import START_RADIUS, domain_corners, domain_planes, segment_of
 from .montecarlo import edge_frames
 
 __all__ = ["Abstraction", "ActionError", "EntryStates"]
@@ -42,6 +42,18 @@ class EntryStates:
 
     def __len__(self) -> int:
         return len(self.triangle)
+
+    @cached_property
+    def counts(self) -> np.ndarray:
+        """(n, 3) number of segments of each edge (0 for an edge without free neighbour)."""
+        out = np.zeros(self.first.shape, dtype=np.int64)
+        np.add.at(out, (self.triangle, self.edge), 1)
+        return out
+
+    def breaks(self, q: int, e: int) -> np.ndarray:
+        """The interior segment boundaries of edge ``e`` of ``q`` (distances from corner ``e``, increasing)."""
+        first = int(self.first[q, e])
+        return self.span[first + 1: first + int(self.counts[q, e]), 0].copy()
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +121,11 @@ class Abstraction:
     def delta(self) -> float:
         """The switching depth (world units): how far into a neighbour a robot goes before it takes over."""
         return float(self.options["delta"]) * float(self.options["h"])
+
+    @property
+    def start_radius(self) -> float:
+        """Radius, in lattice spacings, around a start point of the chain's nodes behind its intervals."""
+        return float(self.options.get("start_radius", START_RADIUS))
 
     @property
     def triangles(self) -> np.ndarray:
@@ -211,9 +228,7 @@ class Abstraction:
             a, b = self.triangles[q, e], self.triangles[q, (e + 1) % 3]
             length = float(np.hypot(*(b - a)))
             t = (points[sel] - a) @ (b - a) / length
-            out[sel] = self.states.first[q, e] + segment_of(t, edge_breaks(length, float(self.options["h"]),
-                                                                           first=float(self.options["first"]),
-                                                                           ratio=float(self.options["ratio"])))
+            out[sel] = self.states.first[q, e] + segment_of(t, self.states.breaks(q, e))
         return out
 
     # ------------------------------------------------------------------ switching rule

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..errors import BmdpError
 from ..imdp import IMDP
-from .entry import FACTOR, interval_samples, point_limits, start_samples, state_intervals
+from .build import point_rows
 from .intervals import IDLE_ACTION
 from .model import Abstraction
 
@@ -15,19 +15,17 @@ __all__ = ["start_model", "point_intervals"]
 
 def point_intervals(abstraction: Abstraction, q: int, action: int, point: np.ndarray) -> dict[int, tuple[float, float]]:
     """``{successor state: (lo, hi)}`` of a start state at ``point`` in ``q`` under the action aiming at
-    ``action``: the [min, max] of the landing distribution over the chain's nodes within 1.5 h (and
-    the immediate exits within a fine spacing, :func:`~.entry.point_limits`)."""
+    ``action``: the [min, max] of the landing distribution over the chain's nodes within
+    :attr:`~.model.Abstraction.start_radius` lattice spacings (and the immediate exits within a fine
+    spacing, :func:`~.entry.point_limits`)."""
     succ, lo, hi = _point_rows(abstraction, q, action, np.asarray(point, dtype=float))
     return {int(s): (float(a), float(b)) for s, a, b in zip(succ, lo, hi)}
 
 
 def _point_rows(a: Abstraction, q: int, action: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(successors, lo, hi) of a start state at ``point`` in ``q``, as the build computes them."""
-    h = float(a.options["h"])
-    landing = a.landing(q, action)
-    geom = a.geometry(q)
-    limits = point_limits(geom, a.workspace.free, point, h / FACTOR, a.failure, a.unresolved)
-    return state_intervals(*interval_samples(landing, start_samples(landing, point, 1.5 * h), limits), a.unresolved)
+    return point_rows([a.landing(q, action)], a.geometry(q), a.workspace.free, point, float(a.options["h"]), a.failure,
+                      a.unresolved, a.start_radius)[0]
 
 
 def start_model(abstraction: Abstraction, point: tuple[float, float]) -> IMDP:
