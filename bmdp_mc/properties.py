@@ -219,15 +219,10 @@ def _operator(parser: ExpressionParser, source: str, constants) -> tuple:
 
 
 def _matching_bracket(tokens, start: int, source: str) -> int:
-    depth = 0
-    for i in range(start, len(tokens)):
-        if tokens[i].kind == "op" and tokens[i].text == "[":
-            depth += 1
-        elif tokens[i].kind == "op" and tokens[i].text == "]":
-            depth -= 1
-            if depth == 0:
-                return i
-    raise PropertyError(f"cannot parse property {source!r}: expected Pmax=? [path formula]; no closing ']'")
+    close = _closing(tokens, start, "[", "]")
+    if close < 0:
+        raise PropertyError(f"cannot parse property {source!r}: expected Pmax=? [path formula]; no closing ']'")
+    return close
 
 
 def _end(tok: Token) -> Token:
@@ -268,12 +263,13 @@ def _unwrap(tokens: list[Token]) -> list[Token]:
     return tokens
 
 
-def _closing(tokens: list[Token], start: int) -> int:
+def _closing(tokens: list[Token], start: int, opening: str = "(", closing: str = ")") -> int:
+    """Index of the token closing the bracket opened at ``start`` (-1 if none)."""
     depth = 0
     for i in range(start, len(tokens)):
-        if tokens[i].kind == "op" and tokens[i].text == "(":
+        if tokens[i].kind == "op" and tokens[i].text == opening:
             depth += 1
-        elif tokens[i].kind == "op" and tokens[i].text == ")":
+        elif tokens[i].kind == "op" and tokens[i].text == closing:
             depth -= 1
             if depth == 0:
                 return i

@@ -85,10 +85,10 @@ def parse_props(text: str, constants: Mapping[str, object] | None = None, *, sou
                 name, value = _constant(parser, known, given)
                 known[name] = file_constants[name] = value
             elif tok.kind == "id" and tok.text == "formula":
-                name, formula = _definition(parser)
+                name, formula = _named_formula(parser, "id", "the formula's name")
                 known[name] = formulas[name] = formula
             elif tok.kind == "id" and tok.text == "label":
-                name, formula = _label(parser)
+                name, formula = _named_formula(parser, "label", "a quoted label name")
                 labels[name] = formula
             else:
                 props.append(_query(parser, text, known))
@@ -136,25 +136,13 @@ def _typed(name: str, kind: str, value: object) -> object:
     return float(value)
 
 
-def _label(parser: ExpressionParser) -> tuple[str, StateFormula]:
-    parser.pos += 1  # label
+def _named_formula(parser: ExpressionParser, kind: str, what: str) -> tuple[str, StateFormula]:
+    """``label "name" = expr;`` (``kind`` "label") or ``formula name = expr;`` (``kind`` "id"), after
+    its keyword: the name and the formula."""
+    parser.pos += 1  # the keyword
     tok = parser.peek
-    if tok.kind != "label":
-        parser.fail("expected a quoted label name")
-    parser.pos += 1
-    parser.expect("=")
-    start = parser.peek.pos
-    ast = parser.expression()
-    formula = StateFormula(parser.source[start : parser.peek.pos].strip(), ast)
-    parser.expect(";")
-    return tok.text, formula
-
-
-def _definition(parser: ExpressionParser) -> tuple[str, StateFormula]:
-    parser.pos += 1  # formula
-    tok = parser.peek
-    if tok.kind != "id":
-        parser.fail("expected the formula's name")
+    if tok.kind != kind:
+        parser.fail(f"expected {what}")
     parser.pos += 1
     parser.expect("=")
     start = parser.peek.pos
