@@ -266,10 +266,12 @@ def letter_valuations(region_names: tuple[str, ...] | list[str], propositions: t
 
 
 def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | None = None, *,
-         kernels: str = "auto") -> Plan:
+         kernels: str = "auto", evaluate: bool = True) -> Plan:
     """Pessimistic and optimistic policies of the co-safe LTL ``spec`` over the abstraction's regions,
     from ``start`` (default: the workspace's start point). ``kernels`` is passed to the solver
-    (:func:`bmdp_mc.solvers.ivi.solve_reachability`)."""
+    (:func:`bmdp_mc.solvers.ivi.solve_reachability`). Without ``evaluate``, only the two optimal ends
+    are computed (the pessimistic policy's lower and the optimistic policy's upper values); the other
+    ends are NaN and ``bounded`` is None."""
     t0 = time.perf_counter()
     A = abstraction
     regions = tuple(A.triangulation.region_names)
@@ -296,23 +298,32 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels, max_iterations=UPPER_ITERATIONS)
     pess_policy, opt_policy = pess.policy, opt.policy
     t3 = time.perf_counter()
-    pess_chain = restrict(product.imdp, pess_policy)
-    pess_upper = solve_reachability(pess_chain, upper_target, nature="max", kernels=kernels,
-                                    max_iterations=UPPER_ITERATIONS)
-    # the optimistic policy's worst case (it counts on nature's help; not meant to be executed): a sound lower
-    # bound, not certified (its values are tiny and slowly rising, the pair's factorisation costs a second)
-    opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="lower")
-    bounded = solve_reachability(pess_chain, lower_target, nature="min", steps=BOUNDED_STEPS, kernels=kernels).values
+    s0 = int(product.initial)
+    if evaluate:
+        pess_chain = restrict(product.imdp, pess_policy)
+        pess_upper = solve_reachability(pess_chain, upper_target, nature="max", kernels=kernels,
+                                        max_iterations=UPPER_ITERATIONS)
+        # the optimistic policy's worst case (it counts on nature's help; not meant to be executed): a sound
+        # lower bound, not certified (its values are tiny and slowly rising, the pair's factorisation costs a
+        # second)
+        opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="lower")
+        bounded = solve_reachability(pess_chain, lower_target, nature="min", steps=BOUNDED_STEPS,
+                                     kernels=kernels).values
+        other = {"pessimistic": pess_upper.above, "optimistic": opt_lower.below}
+        other_errors = {"pessimistic": _width(pess_upper, s0), "optimistic": _width(opt_lower, s0)}
+    else:
+        bounded, unknown = None, np.full(product.num_states, np.nan)
+        other = {"pessimistic": unknown, "optimistic": unknown}
+        other_errors = {"pessimistic": math.nan, "optimistic": math.nan}
     t4 = time.perf_counter()
 
     absorbing = product.absorbing
     policies = {
-        "pessimistic": PolicyRange(np.where(absorbing, -1, pess_policy), pess.below, pess_upper.above, bounded),
-        "optimistic": PolicyRange(np.where(absorbing, -1, opt_policy), opt_lower.below, opt.above),
+        "pessimistic": PolicyRange(np.where(absorbing, -1, pess_policy), pess.below, other["pessimistic"], bounded),
+        "optimistic": PolicyRange(np.where(absorbing, -1, opt_policy), other["optimistic"], opt.above),
     }
-    s0 = int(product.initial)
-    errors = {"pessimistic": {"lower": _width(pess, s0), "upper": _width(pess_upper, s0)},
-              "optimistic": {"lower": _width(opt_lower, s0), "upper": _width(opt, s0)}}
+    errors = {"pessimistic": {"lower": _width(pess, s0), "upper": other_errors["pessimistic"]},
+              "optimistic": {"lower": other_errors["optimistic"], "upper": _width(opt, s0)}}
     letters = letter_valuations(regions, dfa.propositions)
     accepting = np.zeros(dfa.num_states, dtype=bool)
     accepting[sorted(dfa.accepting)] = True

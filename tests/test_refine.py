@@ -42,6 +42,7 @@ def test_rounds_are_monotone_and_close_the_range(coarse, rounds):
         assert after.lower >= before.lower and after.upper <= before.upper
         assert after.states == before.states + 2 * after.splits  # each split adds a state on both sides
         assert after.start_radius <= before.start_radius
+        assert after.total_cpu_seconds >= before.total_cpu_seconds
         assert after.total_seconds > before.total_seconds
     assert rows[-1].gap <= 0.02 < rows[-2].gap  # stopped at the gap, not before
     assert [r.round for r in rows] == list(range(len(rows)))
@@ -126,7 +127,7 @@ def test_refined_file_round_trips_bit_for_bit(rounds, tmp_path):
     for name in ("successors", "lower", "upper", "choice_offsets"):
         assert np.array_equal(getattr(A.imdp, name), getattr(B.imdp, name))
     assert np.array_equal(A.states.span, B.states.span) and B.options == A.options
-    assert plan(B, SPEC).pessimistic == rounds[-1][1].pessimistic
+    assert plan(B, SPEC).pessimistic["lower"] == rounds[-1][2].lower
 
 
 def test_budget_zero_returns_the_input(coarse):

@@ -5,17 +5,19 @@ triangles whose states changed, re-plan, and repeat until the range closes.
 triangles of an edge number the same segments, so a split adds one boundary to the edge, on both sides
 (its middle; for an end segment, the middle of the part between the edge's end point and its inner
 boundary). Segments shorter than :data:`MIN_SEGMENT` fine spacings on either side of the new boundary
-are not split: the landing chain does not resolve them.
+are not split: the landing chain does not resolve them. The start state is refined by halving the
+radius around the start point of the chain nodes behind its intervals (down to
+:data:`~.entry.MIN_START_RADIUS`).
 
 **Which.** The sensitivity of the start value to a state's intervals: under the pessimistic policy
 and nature's minimising choice (the chain that attains the lower bound), the expected number of visits
-of each product state times how much nature's freedom there costs, ``max p.L - min p.L`` over the
+of each product state (discounted by :data:`DISCOUNT` per step) times how much nature's freedom there costs, ``max p.L - min p.L`` over the
 state's interval polytope (``L`` the lower values); likewise for the optimistic policy and the upper
 values. A state's score sums over its product copies and over its mirror on the other side of its edge.
 
 **What is recomputed.** The landing distributions of the triangles on either side of a split edge (all
-their actions; the controllers are kept): the split states' own intervals and those of the states that
-can land in them. Every other state keeps its intervals, renumbered. The result is bitwise the
+their actions; the controllers are kept) and of the start triangle when its radius shrinks: the
+refined states' own intervals and those of the states that can land in them. Every other state keeps its intervals, renumbered. The result is bitwise the
 abstraction that recomputing every triangle with the new segments would give.
 
 **Monotone.** The pieces of a split segment range over subsets of its samples, so their own intervals
@@ -29,9 +31,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -47,8 +50,8 @@ __all__ = ["MIN_SEGMENT", "PER_ROUND", "Round", "refine", "refine_rounds", "spli
 
 #: Shortest piece a split may leave, in fine spacings (``h / FACTOR``).
 MIN_SEGMENT = 1.0
-#: Segments split per round (at most).
-PER_ROUND = 32
+#: States refined per round (at most).
+PER_ROUND = 64
 #: Discount per abstract step of the expected visits behind the scores.
 DISCOUNT = 0.999
 #: The visits sum at most this many steps, and stops once the remaining discounted mass is below
@@ -63,7 +66,8 @@ TASK = 8
 class Round:
     """One round of refinement: ``round`` (0: the input), IMDP ``states`` and ``transitions``,
     segment ``splits`` made in it, the start state's ``start_radius`` (lattice spacings), its ``seconds``
-    and the ``total_seconds`` so far, the pessimistic policy's lower bound ``lower`` and the optimistic
+    and the ``total_seconds`` so far (wall time), the same as processor time (``cpu_seconds``,
+    ``total_cpu_seconds``: this process and its finished worker processes), the pessimistic policy's lower bound ``lower`` and the optimistic
     policy's upper bound ``upper`` at the start, ``gap`` their difference, and ``undone`` (states whose
     refinement narrowed the range less than it widened it, undone)."""
 
@@ -77,7 +81,9 @@ class Round:
     lower: float
     upper: float
     gap: float
-    undone: int = 0
+    undone: int
+    cpu_seconds: float
+    total_cpu_seconds: float
 
     def to_json(self) -> dict[str, Any]:
         """The row as a JSON object."""
@@ -100,9 +106,14 @@ def refine_rounds(abstraction: Abstraction, spec: str, *, until_gap: float | Non
                   budget: float | None = None, per_round: int = PER_ROUND, jobs: int | None = None,
                   plan_options: dict | None = None) -> Iterator[tuple[Abstraction, Any, Round]]:
     """Yield (abstraction, plan, :class:`Round`) for the input (round 0) and after each round that
-    split something. Stops before a round once the gap is at most ``until_gap`` or ``budget`` seconds
-    have been spent (a budget of 0: only round 0, the input unchanged; the times count the refinement
-    itself, not the caller's work between rounds), and when no segment is left to split. ``jobs``: processes for the recomputation (default: all cores)."""
+    split something. The plans hold the two ends refinement reads, the pessimistic policy's lower and
+    the optimistic policy's upper values (:func:`~bmdp_mc.planning.plan` without ``evaluate``, unless
+    ``plan_options`` say otherwise).
+
+    Stops before a round once the gap is at most ``until_gap`` or ``budget`` seconds have been spent
+    (a budget of 0: only round 0, the input unchanged; the times count the refinement itself, not the
+    caller's work between rounds), and when no state is left to split. ``per_round``: states split per
+    round; ``jobs``: processes for the recomputation (default: all cores)."""
     from ..planning import plan
 
     if until_gap is not None and not (math.isfinite(until_gap) and until_gap >= 0):
@@ -111,19 +122,19 @@ def refine_rounds(abstraction: Abstraction, spec: str, *, until_gap: float | Non
         raise ValueError(f"budget must be a number of seconds >= 0, got {budget!r}")
     if per_round < 1:
         raise ValueError(f"per_round must be at least 1, got {per_round!r}")
-    options = dict(plan_options or {})
-    spent = 0.0  # seconds inside this generator (not the caller's time between rounds)
-    resumed = time.perf_counter()
+    options = {"evaluate": False, **(plan_options or {})}
+    spent = cpu = 0.0  # wall and processor seconds inside this generator (not the caller's between rounds)
+    resumed, used = time.perf_counter(), _cpu()
     A = abstraction
     P = plan(A, spec, **options)
     lower, upper = P.pessimistic["lower"], P.optimistic["upper"]
-    spent += time.perf_counter() - resumed
+    spent, cpu = time.perf_counter() - resumed, _cpu() - used
     yield A, P, Round(0, A.imdp.num_states, A.imdp.num_transitions, 0, A.start_radius, spent, spent, lower, upper,
-                      upper - lower)
-    tried: set[tuple[int, int, float]] = set()
+                      upper - lower, 0, cpu, cpu)
+    tried: set[tuple] = set()
     number = 0
     while True:
-        resumed = time.perf_counter()
+        resumed, used = time.perf_counter(), _cpu()
         if until_gap is not None and upper - lower <= until_gap:
             return
         undone = 0
@@ -143,10 +154,17 @@ def refine_rounds(abstraction: Abstraction, spec: str, *, until_gap: float | Non
         number += 1
         splits = int(np.count_nonzero(chosen != A.start_state))
         A, P, lower, upper = B, Q, lo, hi
-        seconds = time.perf_counter() - resumed
+        seconds, cpu_seconds = time.perf_counter() - resumed, _cpu() - used
         spent += seconds
+        cpu += cpu_seconds
         yield A, P, Round(number, A.imdp.num_states, A.imdp.num_transitions, splits, A.start_radius, seconds, spent,
-                          lower, upper, upper - lower, undone)
+                          lower, upper, upper - lower, undone, cpu_seconds, cpu)
+
+
+def _cpu() -> float:
+    """Processor seconds of this process and of its finished child processes."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 # ------------------------------------------------------------------------------------------ scores

@@ -33,7 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("--budget", type=nonnegative_float, metavar="SECONDS",
                    help="start no round after this many seconds of refinement (default: no limit)")
     p.add_argument("--per-round", type=positive_int, default=None, metavar="K",
-                   help="segments split per round (default 32)")
+                   help="states refined per round (default 64)")
     p.add_argument("--simulate", type=positive_int, metavar="N",
                    help="simulate each round's pessimistic policy N times (success and Wilson interval)")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="simulation seed (default 0)")
