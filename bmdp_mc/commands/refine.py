@@ -24,7 +24,10 @@ _HEADER = f"{'round':>5} {'states':>8} {'trans.':>9} {'splits':>6} {'s':>7} {'to
 def register(subparsers) -> None:
     """Add the ``refine`` sub-command."""
     p = subparsers.add_parser("refine", help="refine an abstraction where its intervals cost a task's range most",
-                              description=__doc__.splitlines()[0].strip("`"))
+                              description="Split, round by round, the entry segments whose intervals cost a task's "
+                              "range at the start most, and write the refined abstraction (an ordinary "
+                              "abstraction file). One row per round: states, transitions, seconds, the "
+                              "pessimistic policy's lower and the optimistic policy's upper bound at the start.")
     p.add_argument("file", metavar="FILE", help="abstraction file (from bmdp-mc abstract or refine)")
     p.add_argument("--spec", required=True, metavar="FORMULA", help="co-safe LTL formula over the region names")
     p.add_argument("-o", "--output", required=True, metavar="FILE2", help="refined abstraction file to write")
