@@ -107,6 +107,13 @@ OPTIMISTIC_SWEEPS = (256, 1024)
 #: rounding, where a floating-point fixed point of the lower iteration passes ``T(U) <= U`` (up to rounding)
 #: whatever its distance to the value (rounding errors add up along slowly mixing paths).
 OPTIMISTIC_MIN_PRECISION = 1e-12
+#: The greedy pair's certificate (one sparse LU factorisation) only after this many sweeps from below: it
+#: is for slowly mixing chains, while on quickly mixing ones interval iteration is cheap, and there (random
+#: graphs: expanders) the factorisation fills in without bound (10^4-state random IMDPs' products: > 400 s).
+PAIR_MIN_SWEEPS = 200
+#: ... or on at most this many free states, where any factorisation is cheap (a tiny value can rise slowly
+#: while the change threshold, relative to the largest value, is met after a few sweeps).
+PAIR_ANY_SIZE = 4000
 #: What ``certify`` accepts: both ends of the bracket certified, or only the lower end (see the module docstring).
 CERTIFY = ("both", "below", "lower")
 
@@ -278,7 +285,7 @@ def solve_reachability(
                 more, met, found, centred = _iterate_below(
                     bell, v, F, precision=precision, relative=relative, complement=False, maximize=maximize,
                     limit=max(0, min(total, max_iterations) - iterations), within=True,
-                    unique=lambda: _no_end_component(model, graph, F))
+                    unique=lambda: _no_end_component(model, graph, F), before=iterations)
                 iterations += more
                 if found is not None or met or iterations >= max_iterations:
                     break  # certified, or a settled lower vector: more sweeps would not change the candidates
@@ -382,7 +389,7 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
 def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: float, relative: bool,
                    complement: bool, maximize: bool, limit: int, within: bool,
                    unique: Callable[[], bool] | None = None,
-                   candidates: bool = True) -> tuple[int, bool, np.ndarray | None, bool]:
+                   candidates: bool = True, before: int = 0) -> tuple[int, bool, np.ndarray | None, bool]:
     """Value iteration from below on ``F`` (``v`` in place, at most ``limit`` sweeps) until no value changes
     by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when
     ``relative``; absolute for a ``complement`` precision, whose reference ``1 - value`` the lower vector
@@ -390,7 +397,9 @@ def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: fl
     (:mod:`bmdp_mc.solvers._certify`): the raised lower vector (if the threshold was met), then the greedy
     pair's exact value (not for a ``complement`` precision), with ``within``: only one within the
     precision of the lower end. ``unique``: tells whether the fixed point is unique, so that the pair may
-    raise ``v`` too (in place). Without ``candidates``, none is tried. Returns (iterations, threshold met,
+    raise ``v`` too (in place). Without ``candidates``, none is tried. The pair only once ``before``
+    (sweeps done already) and this call's sweeps reach :data:`PAIR_MIN_SWEEPS`, or on at most
+    :data:`PAIR_ANY_SIZE` states. Returns (iterations, threshold met,
     certified upper vector or None, whether the pair raised ``v``: then both ends lie about equally far
     from its exact value)."""
     rel = relative and not complement
@@ -401,7 +410,8 @@ def _iterate_below(bell: Bellman, v: np.ndarray, F: np.ndarray, *, precision: fl
         return iterations, met, found, centred
     if met:
         found = _certify.raised(bell, v, F, precision=precision, relative=relative, complement=complement)
-    if found is None and not complement:  # the pair needs the greedy choices right, not a settled vector
+    slow = before + iterations >= PAIR_MIN_SWEEPS or len(F) <= PAIR_ANY_SIZE
+    if found is None and not complement and slow:  # the pair needs the greedy choices right, not a settled vector
         def acceptable(low: np.ndarray, high: np.ndarray) -> bool:
             return not within or bool(np.all(high - low <= precision * (low if relative else 1.0)))
 
