@@ -1,10 +1,10 @@
-"""README's command-line examples, executed: every ``bmdp-mc ...`` line of a fenced block is either run
-here (and exits as README says, with the output README shows where it shows one) or listed in
-:data:`EXCLUDED` with the reason. A new example in README fails :func:`test_every_example_is_classified`
-until it is added to one of the two tables.
+"""The command-line examples of README and docs/, executed: every ``bmdp-mc ...`` line of a fenced block
+in :data:`PAGES` is either run here (and exits as the page says, with the output the page shows where it
+shows one) or listed in :data:`EXCLUDED` with the reason. A new example fails
+:func:`test_every_example_is_classified` until it is added to one of the tables.
 
-The examples run in a scratch directory holding a link to the repository's ``models/`` (README's paths
-are relative to the repository root) and the small files README refers to (``model.prism``,
+The examples run in a scratch directory holding a link to the repository's ``models/`` (the pages' paths
+are relative to the repository root) and the small files the pages refer to (``model.prism``,
 ``bad.json``). Optional arguments written ``[--like this]`` are dropped: the example runs in its
 minimal form.
 """
@@ -22,8 +22,15 @@ from bmdp_mc.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+#: Pages of docs/ whose examples are not classified here (yet): written and checked separately.
+UNCOVERED = {"refinement.md"}
+#: The pages whose examples this test classifies: README and docs/.
+PAGES = [README, *sorted(p for p in (ROOT / "docs").glob("*.md") if p.name not in UNCOVERED)]
 
 PHI_S = "F((p1|p3) & X F((p2|p4) & X F((p5|p6|p7|p8) & X F p9)))"
+
+#: Expected output: exactly what the page shows after the command.
+SHOWN = "shown"
 
 #: Examples not run here, with the reason.
 EXCLUDED: dict[str, str] = {
@@ -39,6 +46,26 @@ EXCLUDED: dict[str, str] = {
         "suite.toml is README's sketch of a manifest, not a file; tests/test_regress.py covers --junit and --jobs",
     "bmdp-mc regress suite.toml --json": "suite.toml is README's sketch of a manifest; tests/test_regress.py covers --json",
     "bmdp-mc regress suite.toml --update": "suite.toml is README's sketch of a manifest; tests/test_regress.py covers --update",
+    "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--dt 0.001] "
+    "[--json]": "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
+    "bmdp-mc abstract models/warehouse_2x2.json -o w22.npz": "a build of about 15 minutes",
+    "bmdp-mc plan w22.npz --spec \"F((p1_00|p3_00) & X F((p2_00|p4_00) & X F((p5_00|p6_00|p7_00|p8_00) & X F p9_11)))\" "
+    "-o s.npz": "needs the 2 x 2 warehouse's abstraction (a build of about 15 minutes)",
+    "bmdp-mc simulate w22.npz s.npz --runs 500": "needs the 2 x 2 warehouse's abstraction (a build of about 15 minutes)",
+    "bmdp-mc export tiny.drn -f prism -o tiny.prism":
+        "tiny.drn is one of Storm's test models, not in this repository; tests/test_export_names.py covers renaming",
+    "bmdp-mc export m.drn -f drn -o m.drn": "m.drn stands for any input; tests/test_atomic.py and test_cli_errors.py "
+                                            "cover an output that names an input",
+    "bmdp-mc workspace warehouse --size N [--seed S] [--picks K] -o W.json": "a synopsis with placeholders; the "
+                                                                              "50 m example below runs",
+    "bmdp-mc abstract W.json -o W.npz --scheduler tcp://A:8786": "needs a Dask cluster; tests/test_cluster.py "
+                                                                  "starts one on this machine",
+    "bmdp-mc abstract W.json -o W.npz --scheduler tcp://127.0.0.1:8786": "needs a Dask scheduler and workers; "
+                                                                          "tests/test_cluster.py starts them",
+    "bmdp-mc run --workspace warehouse_50.json --runs 100 --out out50": "the main job on a 50 m map (about half an hour)",
+    "bmdp-mc run [--workspace JSON] [--runs 1000] [--seed 0] [--out out] [--density 750] [--triangles N]":
+        "the full main job (about a minute); tests/test_run_output.py and test_mainjob.py run `run` on the corridor",
+    "bmdp-mc report OUT": "OUT stands for a run's output folder; tests/test_report.py covers report",
 }
 
 #: The examples run here: command -> (exit status, text its stdout or stderr must contain, or None).
@@ -50,14 +77,27 @@ CHEAP: dict[str, tuple[int, str | None]] = {
     "--engine both": (0, None),
     "bmdp-mc check models/examples/interval_robot.prism 'R{\"steps\"}min=? [F \"target\" | \"home\"]' --const eps=0.1 "
     "--engine both": (0, None),
-    "bmdp-mc dfa 'F(a & X F b)'": (0, "README"),  # stdout exactly as README shows it
+    "bmdp-mc dfa 'F(a & X F b)'": (0, SHOWN),  # stdout exactly as the page shows it
     "bmdp-mc dfa 'F a' --json": (0, '{"states": 2, "initial": 0, "accepting": [1], "propositions": ["a"],'),
     "bmdp-mc dfa 'F a' --dot | dot -Tpdf > dfa.pdf": (0, "digraph"),  # the bmdp-mc part of the pipeline
     "bmdp-mc dfa '!(F a)'": (2, "bmdp-mc dfa: error: not syntactically co-safe: G (negated F) at column 3"),
-    "bmdp-mc show bad.json": (2, "README"),  # stderr exactly as README shows it
+    "bmdp-mc show bad.json": (2, SHOWN),  # stderr exactly as the page shows it
     "bmdp-mc regress models/regress/core.toml": (0, "passed, 0 failed"),
     "bmdp-mc workspace warehouse --size 50 --seed 1 -o warehouse_50.json":
         (0, "warehouse_50.json: warehouse_50_seed1, 50 x 50 m, 45 shelves"),
+    "bmdp-mc check models/examples/robot_grid.prism 'Pmin=? [F \"hazard\"]'":
+        (0, "(certified; precision 1e-06 relative)"),
+    "bmdp-mc check models/examples/robot_grid.prism 'Pmin=? [F \"hazard\"]' --precision 1e-9":
+        (0, "(certified; precision 1e-09 relative)"),
+    "bmdp-mc check models/examples/robot_grid.prism 'Pmin=? [F \"hazard\"]' --precision 1e-9 --absolute":
+        (0, "(certified; precision 1e-09 absolute)"),
+    "bmdp-mc check models/examples/robot_grid.prism 'P>=0.05 [F \"hazard\"]'":
+        (0, "satisfied  true   (value >= 0.05 at the initial state; 10 of 15 states satisfy it)"),
+    "bmdp-mc dfa 'F a & F b'": (0, "reads as (F a) & (F b) in bmdp_mc but as F (a & (F b)) in Storm"),
+    "bmdp-mc export models/examples/robot_grid.prism --format drn -o robot_grid.drn":
+        (0, "exported 15 states, 35 choices, 77 transitions as drn:\n  robot_grid.drn"),
+    "bmdp-mc export models/examples/interval_coin.prism --const K=2 -f drn -o coin.drn":
+        (0, "exported 5 states, 5 choices, 8 transitions as drn:\n  coin.drn"),
 }
 
 #: An LTL example whose PRISM reading (the one `check` uses) differs from bmdp_mc's own.
@@ -74,7 +114,7 @@ WAREHOUSE: list[tuple[str, int, str | None]] = [
      0, "success      1000/1000"),
 ]
 
-#: Files README's examples name that the repository does not hold.
+#: Files the pages' examples name that the repository does not hold.
 MODEL_PRISM = """mdp
 module m
   s : [0..2] init 0;
@@ -88,25 +128,31 @@ BAD_JSON = {"name": "bad", "bounds": [0, 0, 10, 10], "obstacles": [[2, 2, 4, 4]]
             "regions": {"F": [3, 3, 5, 5]}, "start": [3, 3]}
 
 
+def blocks() -> list[str]:
+    """The fenced blocks of every page in :data:`PAGES`."""
+    return [block for page in PAGES
+            for block in re.findall(r"^```[\w-]*\n(.*?)^```", page.read_text(), re.S | re.M)]
+
+
 def readme_examples() -> list[str]:
-    """Every ``bmdp-mc`` command line in README's fenced blocks (prompt and trailing comment removed;
+    """Every ``bmdp-mc`` command line in the pages' fenced blocks (prompt and trailing comment removed;
     lines of printed output such as ``bmdp-mc dfa: error: ...`` are not commands)."""
     commands = []
-    for block in re.findall(r"^```[\w-]*\n(.*?)^```", README.read_text(), re.S | re.M):
+    for block in blocks():
         for line in block.splitlines():
             text = line.strip().removeprefix("$ ")
             text = re.split(r"\s{2,}#", text)[0].strip()
             if re.match(r"^bmdp-mc [\w-]+:", text):
-                continue  # an error message README prints
+                continue  # an error message a page prints
             if text.startswith("bmdp-mc ") or re.search(r"(^|&& )\S*bmdp-mc\b", text):
                 commands.append(text)
     return commands
 
 
 def readme_output(command: str) -> str:
-    """The lines README shows right after ``$ command`` in a console block (up to the next prompt or
+    """The lines a page shows right after ``$ command`` in a console block (up to the next prompt or
     the end of the block)."""
-    for block in re.findall(r"^```[\w-]*\n(.*?)^```", README.read_text(), re.S | re.M):
+    for block in blocks():
         lines = block.splitlines()
         for i, line in enumerate(lines):
             if line.strip().removeprefix("$ ") == command:
@@ -116,7 +162,7 @@ def readme_output(command: str) -> str:
                         break
                     shown.append(following)
                 return "\n".join(shown).strip("\n") + "\n"
-    raise AssertionError(f"README shows no output for {command}")
+    raise AssertionError(f"no page shows the output of {command}")
 
 
 def argv(command: str) -> list[str]:
@@ -142,7 +188,7 @@ def scratch(tmp_path, monkeypatch):
 def run_example(command: str, status: int, expect: str | None, capsys) -> None:
     assert main(argv(command)) == status, capsys.readouterr()
     captured = capsys.readouterr()
-    if expect == "README":
+    if expect is SHOWN:
         shown = readme_output(command)
         assert (captured.out if status == 0 else captured.err) == shown
     elif expect is not None:
@@ -152,8 +198,8 @@ def run_example(command: str, status: int, expect: str | None, capsys) -> None:
 def test_every_example_is_classified():
     found = readme_examples()
     known = {*EXCLUDED, *CHEAP, AMBIGUOUS, *(c for c, _, _ in WAREHOUSE)}
-    assert sorted(set(found) - known) == [], "README has examples this test neither runs nor excludes"
-    assert sorted(known - set(found)) == [], "this test lists examples README no longer has"
+    assert sorted(set(found) - known) == [], "the pages have examples this test neither runs nor excludes"
+    assert sorted(known - set(found)) == [], "this test lists examples no page has any more"
 
 
 @pytest.mark.parametrize("command", sorted(CHEAP))
@@ -163,7 +209,7 @@ def test_example(command, scratch, capsys):
 
 
 def test_ltl_example_read_with_prisms_precedence(scratch, capsys):
-    """README's LTL example, read PRISM's way, prints what README shows (up to the time line)."""
+    """The LTL example of docs/checking.md, read PRISM's way, prints what the page shows (up to the time line)."""
     assert main(argv(AMBIGUOUS)) == 0
     out = capsys.readouterr().out
     assert out.startswith(readme_output(AMBIGUOUS))
