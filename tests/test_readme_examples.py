@@ -93,6 +93,7 @@ CHEAP: dict[str, tuple[int, str | None]] = {
         (0, "(certified; precision 1e-09 absolute)"),
     "bmdp-mc check models/examples/robot_grid.prism 'P>=0.05 [F \"hazard\"]'":
         (0, "satisfied  true   (value >= 0.05 at the initial state; 10 of 15 states satisfy it)"),
+    "bmdp-mc show models/workspaces/corridor.json -o corridor.png": (0, SHOWN),  # stdout exactly as shown
     "bmdp-mc dfa 'F a & F b'": (0, "reads as (F a) & (F b) in bmdp_mc but as F (a & (F b)) in Storm"),
     "bmdp-mc export models/examples/robot_grid.prism --format drn -o robot_grid.drn":
         (0, "exported 15 states, 35 choices, 77 transitions as drn:\n  robot_grid.drn"),
