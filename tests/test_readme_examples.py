@@ -43,9 +43,9 @@ EXCLUDED: dict[str, str] = {
     "bmdp-mc export SOURCE --format prism|explicit|drn|umb|bmdp-tool -o PATH [--spec FORMULA] [--epsilon E]":
         "a synopsis with placeholders; tests/test_export_cli.py runs every format",
     "bmdp-mc regress suite.toml --junit report.xml --jobs 2":
-        "suite.toml is README's sketch of a manifest, not a file; tests/test_regress.py covers --junit and --jobs",
-    "bmdp-mc regress suite.toml --json": "suite.toml is README's sketch of a manifest; tests/test_regress.py covers --json",
-    "bmdp-mc regress suite.toml --update": "suite.toml is README's sketch of a manifest; tests/test_regress.py covers --update",
+        "suite.toml is docs/regression.md's sketch of a manifest, not a file; tests/test_regress.py covers --junit and --jobs",
+    "bmdp-mc regress suite.toml --json": "suite.toml is docs/regression.md's sketch of a manifest; tests/test_regress.py covers --json",
+    "bmdp-mc regress suite.toml --update": "suite.toml is docs/regression.md's sketch of a manifest; tests/test_regress.py covers --update",
     "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--dt 0.001] "
     "[--json]": "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
     "bmdp-mc abstract models/warehouse_2x2.json -o w22.npz": "a build of about 15 minutes",
