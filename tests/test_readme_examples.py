@@ -36,10 +36,6 @@ SHOWN = "shown"
 EXCLUDED: dict[str, str] = {
     "python3 -m venv .venv && .venv/bin/pip install -e '.[test,plot]' && .venv/bin/bmdp-mc run":
         "the installation itself: .ci/run performs it from a clean clone",
-    "bmdp-mc run [--workspace models/warehouse.json] [--runs 1000] [--out out] [--density 750] [--jobs J] [--json]":
-        "the full main job (about a minute); tests/test_run_output.py and test_mainjob.py run `run` on the corridor",
-    "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--json]":
-        "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
     "bmdp-mc export SOURCE --format prism|explicit|drn|umb|bmdp-tool -o PATH [--spec FORMULA] [--epsilon E]":
         "a synopsis with placeholders; tests/test_export_cli.py runs every format",
     "bmdp-mc regress suite.toml --junit report.xml --jobs 2":
@@ -48,6 +44,8 @@ EXCLUDED: dict[str, str] = {
     "bmdp-mc regress suite.toml --update": "suite.toml is docs/regression.md's sketch of a manifest; tests/test_regress.py covers --update",
     "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--dt 0.001] "
     "[--json]": "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
+    "bmdp-mc validate warehouse.npz --pairs 150 --paths 1500 --seed 3":
+        "450,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
     "bmdp-mc abstract models/warehouse_2x2.json -o w22.npz": "a build of about 15 minutes",
     "bmdp-mc plan w22.npz --spec \"F((p1_00|p3_00) & X F((p2_00|p4_00) & X F((p5_00|p6_00|p7_00|p8_00) & X F p9_11)))\" "
     "-o s.npz": "needs the 2 x 2 warehouse's abstraction (a build of about 15 minutes)",
