@@ -63,6 +63,10 @@ EXCLUDED: dict[str, str] = {
     "bmdp-mc run --workspace warehouse_50.json --runs 100 --out out50": "the main job on a 50 m map (about half an hour)",
     "bmdp-mc run [--workspace JSON] [--runs 1000] [--seed 0] [--out out] [--density 750] [--triangles N]":
         "the full main job (about a minute); tests/test_run_output.py and test_mainjob.py run `run` on the corridor",
+    "bmdp-mc run --with-smr": "the main job with the SMR baseline (minutes, 2 GB); tests/test_smr.py runs it on the "
+                              "corridor",
+    "bmdp-mc run --with-imdp [--imdp-seconds 60]": "the main job with 60 s of iMDP sampling per task; "
+                                                   "tests/test_imdp_baseline.py runs it on the corridor",
     "bmdp-mc report OUT": "OUT stands for a run's output folder; tests/test_report.py covers report",
 }
 
