@@ -3,8 +3,8 @@
 ``python3 benchmarks/bench_export.py [--abstraction PATH] [--sizes 100000] [--all-formats] [--storm]``
 
 * the warehouse product: the abstraction of ``models/warehouse.json`` at its default options (built once
-  and cached at ``--abstraction``, default ``/tmp/bmdp_mc_bench_warehouse.npz``; the build takes about
-  30 s on one core), times the DFA of phiG; exported in all five formats;
+  and cached at ``--abstraction``, default ``/tmp/bmdp_mc_bench_warehouse.npz``), times the DFA of
+  phiG; exported in all five formats;
 * random IMDPs of ``--sizes`` states (5 choices, 4 successors): UMB only unless ``--all-formats``.
 
 ``--storm`` also times Storm loading the DRN and UMB files. Prints a markdown table.
