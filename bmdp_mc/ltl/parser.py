@@ -63,7 +63,7 @@ def parse(text: str, *, cosafe: bool = True, precedence: str = "standard") -> Fo
     Parameters
     ----------
     text
-        The formula, e.g. ``'(!p9 U (p1 | p3)) & F p9'``; see the README for the syntax.
+        The formula, e.g. ``'(!p9 U (p1 | p3)) & F p9'``; see docs/ltl.md for the syntax.
     cosafe
         Check syntactic co-safety (default); ``False`` accepts any LTL formula of the grammar.
     precedence
