@@ -6,7 +6,9 @@ the first token that cannot continue it (so a path formula ``"a" U<=k "b"`` is r
 
 Operators, loosest first, as in PRISM: ``c ? a : b``, ``=>``, ``<=>``, ``|``, ``&``, ``!``, the relations
 ``= != < <= > >=``, ``+ -``, ``* /``, unary ``-``. Atoms: integer and decimal literals, ``true``,
-``false``, quoted labels, identifiers (state variables or constants) and parentheses.
+``false``, quoted labels, identifiers (state variables or constants), parentheses and PRISM's functions
+``min(a, b, ...)``, ``max(a, b, ...)``, ``floor(x)``, ``ceil(x)``, ``round(x)``, ``pow(x, y)``,
+``mod(i, n)`` and ``log(x, b)`` (also written ``func(min, a, b)``).
 
 :meth:`StateFormula.states` evaluates an expression on every state at once (numpy arrays): variables
 are the model's state valuations (:attr:`bmdp_mc.imdp.IMDP.state_values`), labels its label masks,
@@ -64,7 +66,7 @@ def tokenize(text: str) -> list[Token]:
 
 
 # AST nodes are tuples: ("num", value) ("bool", b) ("id", name) ("label", name) ("not", e) ("neg", e)
-# ("bin", op, a, b) ("ite", c, a, b).
+# ("bin", op, a, b) ("ite", c, a, b) ("call", function, arg, ...).
 _LEVELS = (("=>",), ("<=>",), ("|",), ("&",))
 _RELATIONS = ("=", "!=", "<", "<=", ">", ">=")
 
@@ -158,12 +160,59 @@ class ExpressionParser:
             self.pos += 1
             if tok.text in ("true", "false"):
                 return ("bool", tok.text == "true")
+            if self.peek.kind == "op" and self.peek.text == "(" and tok.text in (*_FUNCTIONS, "func"):
+                return self._call(tok.text)
             return ("id", tok.text)
         if self.accept("("):
             inner = self.expression()
             self.expect(")")
             return inner
         self.fail("expected a value, a variable, a label or '('")
+
+
+    def _call(self, name: str) -> tuple:
+        self.expect("(")
+        if name == "func":
+            tok = self.peek
+            if tok.kind != "id" or tok.text not in _FUNCTIONS:
+                self.fail(f"expected a function name ({', '.join(_FUNCTIONS)})")
+            self.pos += 1
+            name = tok.text
+            self.expect(",")
+        args = [self.expression()]
+        while self.accept(","):
+            args.append(self.expression())
+        self.expect(")")
+        low, high = _FUNCTIONS[name]
+        if not low <= len(args) <= high:
+            count = f"{low}" if low == high else f"at least {low}"
+            raise PropertyError(f"cannot parse {self.source.strip()!r}: {name} takes {count} argument"
+                                f"{'' if low == 1 else 's'}, got {len(args)}")
+        return ("call", name, *args)
+
+
+#: PRISM's functions: name -> (fewest, most) arguments.
+_FUNCTIONS = {"min": (2, 1 << 30), "max": (2, 1 << 30), "floor": (1, 1), "ceil": (1, 1), "round": (1, 1),
+              "pow": (2, 2), "mod": (2, 2), "log": (2, 2)}
+
+
+def _call(name: str, args: list) -> object:
+    if name == "min":
+        return np.minimum.reduce(np.broadcast_arrays(*args)) if len(args) > 2 else np.minimum(*args)
+    if name == "max":
+        return np.maximum.reduce(np.broadcast_arrays(*args)) if len(args) > 2 else np.maximum(*args)
+    if name == "floor":
+        return np.floor(args[0]).astype(np.int64)
+    if name == "ceil":
+        return np.ceil(args[0]).astype(np.int64)
+    if name == "round":
+        return np.floor(np.add(args[0], 0.5)).astype(np.int64)
+    if name == "pow":
+        integral = all(np.issubdtype(np.asarray(a).dtype, np.integer) for a in args)
+        return np.power(*args) if integral else np.power(np.asarray(args[0], dtype=float), args[1])
+    if name == "mod":
+        return np.mod(*args)
+    return np.log(np.asarray(args[0], dtype=float)) / np.log(args[1])  # log(x, b)
 
 
 def _names(node: tuple, kind: str) -> list[str]:
@@ -189,6 +238,8 @@ def _text(node: tuple) -> str:
         return f"-{_text(node[1])}"
     if kind == "ite":
         return f"({_text(node[1])} ? {_text(node[2])} : {_text(node[3])})"
+    if kind == "call":
+        return f"{node[1]}({', '.join(_text(arg) for arg in node[2:])})"
     return f"({_text(node[2])}{node[1]}{_text(node[3])})"
 
 
@@ -208,6 +259,8 @@ def _evaluate(node: tuple, lookup) -> object:
         return np.negative(_evaluate(node[1], lookup))
     if kind == "ite":
         return np.where(_evaluate(node[1], lookup), _evaluate(node[2], lookup), _evaluate(node[3], lookup))
+    if kind == "call":
+        return _call(node[1], [_evaluate(arg, lookup) for arg in node[2:]])
     op, a, b = node[1], _evaluate(node[2], lookup), _evaluate(node[3], lookup)
     if op in _ARITH:
         return _ARITH[op](a, b)

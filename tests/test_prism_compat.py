@@ -53,6 +53,12 @@ def _toy() -> IMDP:
         ('"b" <=> s=3', [0, 1, 3, 4]),
         ("s/2 = 1", [2]),
         ("(s<2 ? x : s) = 3", [3]),
+        ("min(s=4 ? x : N+1, s) < 2", [0, 1]),
+        ("max(s, x, 3) = 4", [3, 4]),
+        ("func(max, s, 1) = 1", [0, 1]),
+        ("floor(x/2) = 2 | ceil(s/3) = 2", [1, 3, 4]),
+        ("pow(2, s) = 8 | mod(x, 4) = 1", [1, 2, 3]),
+        ("round(x/4) = 1 & log(pow(2, s), 2) >= 2", [3, 4]),
     ],
 )
 def test_state_formulas_on_states(text, states):
@@ -277,3 +283,37 @@ def test_props_file_labels_reach_ltl_queries(tmp_path):
     assert result.product is not None
     # through s4: jump at s0 (0.2) or go then jump at s1 ([0.4, 0.6])
     assert (result.lower, result.upper) == (pytest.approx(0.4), pytest.approx(0.6))
+
+
+# ---------------------------------------------------------------------- what PRISM reads and Storm does not
+def test_model_type_after_constants_and_constants_used_before_declared(tmp_path):
+    # PRISM accepts the model type after the constants and a constant defined from a later one
+    # (PRISM's own zeroconf_dl_int.prism and csma2_2_int.prism); Storm's parser refuses both.
+    path = tmp_path / "late.prism"
+    path.write_text(
+        "// a comment first\n"
+        "const int top = 2*half;   // uses a constant declared below\n"
+        "const double p;\n"
+        "mdp\n"
+        "const int half = 1;\n"
+        "module m\n"
+        "  s : [0..top] init 0;\n"
+        "  [go] s<top -> [p,p+0.1]:(s'=s+1) + [1-p-0.1,1-p]:(s'=s);\n"
+        "  [stay] s=top -> true;\n"
+        "endmodule\n"
+        "formula near = min(s, top-1) >= half;\n"
+        'label "end" = s=top;\n'
+    )
+    model = load_model(path, {"p": 0.5})
+    assert model.num_states == 3
+    # the chain reaches s=2 with probability 1 whatever nature does; F<=2: p^2 .. (p+0.1)^2
+    result = bmdp_mc.check(path, 'Pmax=? [F<=2 "end"]', constants={"p": 0.5})
+    assert (result.lower, result.upper) == (pytest.approx(0.25), pytest.approx(0.36))
+    assert bmdp_mc.check(path, "Pmax=? [F<=1 near]", constants={"p": 0.5}).upper == pytest.approx(0.6)
+
+
+def test_storm_errors_of_files_the_rewrite_cannot_help_are_storms(tmp_path):
+    path = tmp_path / "bad.prism"
+    path.write_text("const int a = b;\nconst int b = a;\nmdp\nmodule m s : [0..1]; [] true -> (s'=0); endmodule\n")
+    with pytest.raises(ModelLoadError, match="bad.prism"):
+        load_model(path)

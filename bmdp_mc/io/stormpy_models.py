@@ -91,8 +91,9 @@ def read_prism_with_constants(
     """:func:`read_prism`, plus the values of all the model's constants (given and defined in the file)."""
     sp = import_stormpy()
     with _storm_errors(path):
-        check_prism_text(read_text(path, error=ModelLoadError, kind="a PRISM-language text file"), str(path), constants)
-        program = on_big_stack(sp.parse_prism_program, str(path))
+        text = read_text(path, error=ModelLoadError, kind="a PRISM-language text file")
+        check_prism_text(text, str(path), constants)
+        program = _parse_prism(sp, path, text)
         undefined = [c.name for c in program.constants if not c.defined]
         given = {name: value for name, value in (constants or {}).items() if name in undefined}
         missing = [name for name in undefined if name not in given]
@@ -111,6 +112,30 @@ def read_prism_with_constants(
         options.set_build_all_reward_models()
         model = on_big_stack(sp.build_model[sp.Interval], program, options=options)
     return from_storm(model, source=path), values
+
+
+def _parse_prism(sp, path: str | os.PathLike, text: str):
+    """Storm's program of the PRISM file ``path``; where Storm refuses what PRISM accepts (the model type
+    after the constants, a constant used before its declaration), the text rewritten by
+    :func:`~bmdp_mc.io.prism_text.storm_compatible` (same lines), else Storm's error."""
+    from stormpy.exceptions import StormError
+
+    from .prism_text import storm_compatible
+
+    try:
+        return on_big_stack(sp.parse_prism_program, str(path))
+    except (RuntimeError, StormError):
+        rewritten = storm_compatible(text)
+        if rewritten == text:
+            raise
+    with tempfile.TemporaryDirectory(prefix="bmdp_mc_") as tmp:
+        copy = Path(tmp) / Path(path).name
+        copy.write_text(rewritten)
+        try:
+            return on_big_stack(sp.parse_prism_program, str(copy))
+        except (RuntimeError, StormError):
+            pass
+    return on_big_stack(sp.parse_prism_program, str(path))  # the original's error
 
 
 def _constant(constant) -> object:
