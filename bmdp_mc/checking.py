@@ -411,7 +411,7 @@ def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels, p
     if prop.kind == "reward":
         target = _states(model, prop, prop.target_formula, constants, labels)
     elif prop.kind == "ltl_reward":
-        product = _product(model, prop, labels)
+        product = _product(model, prop, labels, constants)
         model, target, rewards = product.imdp, product.accepting, _product_rewards(product, rewards)
     query = dict(steps=prop.steps, maximize=prop.maximize)
     seconds: dict[str, float] = {"load": 0.0}
@@ -542,7 +542,7 @@ def _reachability_problem(
     ``phi1 R phi2`` of ``!phi1 U !phi2`` (bounded alike); ``X phi`` has target ``phi``.
     """
     if prop.kind == "ltl":
-        product = _product(model, prop, labels)
+        product = _product(model, prop, labels, constants)
         return product.imdp, product.accepting, None, product, False
     right = _states(model, prop, prop.target_formula, constants, labels)
     left = None if prop.constraint_formula is None else _states(model, prop, prop.constraint_formula, constants, labels)
@@ -555,15 +555,18 @@ def _reachability_problem(
     return model, right, left, None, False
 
 
-def _product(model: IMDP, prop: Property, labels: Mapping[str, np.ndarray]) -> Product:
-    """The product of ``model`` (with the properties file's labels the formula uses) with the formula's DFA."""
+def _product(model: IMDP, prop: Property, labels: Mapping[str, np.ndarray], constants=None) -> Product:
+    """The product of ``model`` (with the properties file's labels the formula uses, and its state-formula
+    atoms as labels named by their text) with the formula's DFA."""
     from .product import product_for_formula
 
+    if prop.atoms:
+        model = model.with_labels({name: _states(model, prop, formula, constants or {}, labels) for name, formula in prop.atoms})
     missing = [name for name in prop.labels if name not in model.labels and name in labels]
     base = model.with_labels({name: labels[name] for name in missing}) if missing else model
     from .ltl import parse
 
-    return product_for_formula(base, parse(prop.path, precedence="prism"))
+    return product_for_formula(base, parse(prop.ltl_path, precedence="prism"))
 
 
 def _states(model: IMDP, prop: Property, formula: StateFormula, constants, labels) -> np.ndarray:

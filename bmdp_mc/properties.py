@@ -14,9 +14,11 @@ nondeterminism). The path formula is kept verbatim (:attr:`Property.path`) and c
   step-bounded ``W<=k``, ``R<=k`` over state formulas (:attr:`Property.temporal` names the operator);
   ``G``, ``W`` and ``R`` are solved by duality (``P[G phi] = 1 - P[F !phi]`` with the controller's and
   nature's optimisation reversed);
-* ``kind == "ltl"``: any other ``P`` path formula built only from quoted labels, ``true``/``false``,
+* ``kind == "ltl"``: any other ``P`` path formula built from quoted labels, ``true``/``false``,
   parentheses and the operators ``! & | => U F G X R W`` (the co-safe LTL of :mod:`bmdp_mc.ltl`), read
-  with PRISM's precedence (as PRISM and Storm read it) and left to the product construction;
+  with PRISM's precedence (as PRISM and Storm read it) and left to the product construction; as in
+  PRISM, an atom may also be a state formula (``X F s>=2``), which becomes a label ``__atom0``, ...
+  (:attr:`Property.atoms`);
 * ``kind == "reward"``: ``R...=? [F phi]``, the expected reward accumulated until ``phi`` is reached;
 * ``kind == "ltl_reward"``: ``R...=? [psi]`` with ``psi`` co-safe LTL over quoted labels (``X F "goal"``),
   the expected reward accumulated until ``psi`` is satisfied (through the product);
@@ -72,6 +74,9 @@ class Property:
     reward : name of the reward structure of an ``R`` query (``None``: the model's only one).
     name : the property's name in a properties file (``"p1": Pmax=? [...]``), else ``None``.
     target_formula, constraint_formula : the parsed state formulas behind ``target`` and ``constraint``.
+    atoms, ltl : (LTL kinds) PRISM lets LTL atoms be state formulas (``X F s>=2``); ``ltl`` is the path with
+        each such atom written as a label ``"__atom0"``, ``"__atom1"``, ... (``X F "__atom0"``), ``atoms``
+        the pairs (label, formula); ``()`` and ``None`` when the path uses quoted labels only.
     """
 
     text: str
@@ -88,11 +93,19 @@ class Property:
     constraint_formula: StateFormula | None = None
     temporal: str | None = None
     bound: tuple[str, float] | None = None
+    atoms: tuple[tuple[str, StateFormula], ...] = ()
+    ltl: str | None = None
 
     @property
     def maximize(self) -> bool:
         """True unless the controller minimises (``P=?`` counts as maximising: there is nothing to choose)."""
         return self.operator != "min"
+
+    @property
+    def ltl_path(self) -> str:
+        """The LTL path formula over labels: :attr:`path`, each state-formula atom (``s>=2`` in ``X F s>=2``)
+        written as a label ``"__atom<i>"`` (:attr:`atoms` maps these labels to the formulas)."""
+        return self.ltl if self.ltl is not None else self.path
 
     @property
     def quantity(self) -> str:
@@ -103,7 +116,9 @@ class Property:
     def labels(self) -> tuple[str, ...]:
         """The labels the property refers to, in order of first appearance."""
         if self.kind in ("ltl", "ltl_reward"):
-            return tuple(dict.fromkeys(re.findall(r'"([^"]+)"', self.path)))
+            atoms = dict(self.atoms)
+            found = re.findall(r'"([^"]+)"', self.ltl_path)
+            return tuple(dict.fromkeys(name for f in found for name in (atoms[f].labels if f in atoms else (f,))))
         formulas = (self.constraint_formula, self.target_formula)
         return tuple(dict.fromkeys(name for f in formulas if f is not None for name in f.labels))
 
@@ -167,8 +182,8 @@ def _parse_property(text: str, constants: Mapping[str, object] | None, name: str
     try:
         return _reach_path(_unwrap(inner), path, source, constants, base)
     except PropertyError as exc:
-        if _is_ltl(path):
-            return _ltl_property("ltl", path, source, base)
+        if _is_ltl(path) or _atoms_as_labels(inner, source) is not None:
+            return _ltl_property("ltl", path, source, base, inner)
         if "undefined constant" in str(exc) or "step bound" in str(exc):
             raise
         raise PropertyError(
@@ -314,12 +329,12 @@ def _reward_path(tokens, path: str, source: str, constants, base: dict) -> Prope
             target = _formula(parser)
             _finish(parser)
         except PropertyError:
-            if not _is_ltl(path):
+            if not (_is_ltl(path) or _atoms_as_labels(tokens, source) is not None):
                 raise
-            return _ltl_property("ltl_reward", path, source, base)
+            return _ltl_property("ltl_reward", path, source, base, tokens)
         return Property(kind="reward", target=_name(target), target_formula=target, **base)
-    if _is_ltl(path) and not (tok.kind == "id" and tok.text == "C"):
-        return _ltl_property("ltl_reward", path, source, base)
+    if (_is_ltl(path) or _atoms_as_labels(tokens, source) is not None) and not (tok.kind == "id" and tok.text == "C"):
+        return _ltl_property("ltl_reward", path, source, base, tokens)
     if tok.kind == "id" and tok.text == "C":
         parser.pos += 1
         steps = _bound(parser, constants, source)
@@ -333,16 +348,103 @@ def _reward_path(tokens, path: str, source: str, constants, base: dict) -> Prope
     )
 
 
-def _ltl_property(kind: str, path: str, source: str, base: dict) -> Property:
-    """An LTL query, its path formula read with PRISM's precedence (checked to parse here)."""
+def _ltl_property(kind: str, path: str, source: str, base: dict, tokens: list[Token]) -> Property:
+    """An LTL query, its path formula read with PRISM's precedence (checked to parse here); state-formula
+    atoms become labels (:attr:`Property.atoms`)."""
     from .errors import LTLError
     from .ltl import parse
 
+    ltl, atoms = (path, ()) if _is_ltl(path) else _atoms_as_labels(tokens, source)
     try:
-        parse(path, cosafe=False, precedence="prism")  # co-safety is the product's to check
+        parse(ltl, cosafe=False, precedence="prism")  # co-safety is the product's to check
     except LTLError as exc:
         raise PropertyError(f"property {source!r}: {exc}") from None
-    return Property(kind=kind, **base)
+    return Property(kind=kind, **base, atoms=atoms, ltl=None if ltl == path else ltl)
+
+
+#: Names of the labels that stand for state-formula atoms in :attr:`Property.ltl`: ``__atom0``, ``__atom1``, ...
+ATOM_PREFIX = "__atom"
+#: Temporal operators of PRISM's LTL: unary, binary (each optionally step-bounded).
+_UNARY_TEMPORAL = ("F", "G", "X")
+_BINARY_TEMPORAL = ("U", "W", "R", "M")
+_CONNECTIVES = ("&", "|", "=>", "<=>")
+
+
+def _atoms_as_labels(tokens: list[Token], source: str) -> tuple[str, tuple[tuple[str, StateFormula], ...]] | None:
+    """The LTL path formula of ``tokens`` (ending with an ``end`` token) with every atom that is a state
+    formula other than a quoted label (``s>=2``, ``(x=1 | y<3)``) written as a label ``"__atom<i>"``
+    (:data:`ATOM_PREFIX`), and the (label, formula) pairs; ``None`` if the tokens do not read as such a
+    formula, or it has no such atom or no temporal operator (``S`` of a steady-state reward is no atom)."""
+    out: list[str] = []
+    atoms: dict[str, StateFormula] = {}
+    pos, depth, operand, temporal = 0, 0, True, False
+
+    def bound(i: int) -> int:
+        if tokens[i].kind == "op" and tokens[i].text in ("<=", "<", ">=", ">"):
+            parser = ExpressionParser(tokens, source, i + 1)
+            try:
+                parser.expression(relations=False)
+            except PropertyError:
+                return i
+            return parser.pos
+        return i
+
+    def text(i: int, j: int) -> str:
+        return source[tokens[i].pos : tokens[j - 1].pos + len(tokens[j - 1].text) + (2 if tokens[j - 1].kind == "label" else 0)]
+
+    while tokens[pos].kind != "end":
+        tok = tokens[pos]
+        if operand:
+            if tok.kind == "op" and tok.text == "!":
+                out.append("!")
+                pos += 1
+                continue
+            if tok.kind == "id" and tok.text in _UNARY_TEMPORAL:
+                end = bound(pos + 1)
+                out.append(text(pos, end))
+                pos, temporal = end, True
+                continue
+            if tok.kind == "label" or (tok.kind == "id" and tok.text in ("true", "false")):
+                out.append(text(pos, pos + 1))
+                pos, operand = pos + 1, False
+                continue
+            parser = ExpressionParser(tokens, source, pos)
+            try:
+                ast = parser.expression() if tok.kind == "op" and tok.text == "(" else parser._relation()
+                follows = parser.peek
+                ok = follows.kind == "end" or (follows.kind == "op" and follows.text in (*_CONNECTIVES, ")")) or (
+                    follows.kind == "id" and follows.text in _BINARY_TEMPORAL)
+            except PropertyError:
+                ok = False
+            name = text(pos, parser.pos).strip() if ok else ""
+            if ok and '"' in name:  # labels inside: read the parentheses as the formula's own
+                ok = False
+            if ok:
+                label = next((k for k, f in atoms.items() if f.text == name), f"{ATOM_PREFIX}{len(atoms)}")
+                atoms[label] = StateFormula(name, ast)
+                out.append(f'"{label}"')
+                pos, operand = parser.pos, False
+                continue
+            if tok.kind == "op" and tok.text == "(":
+                out.append("(")
+                pos, depth = pos + 1, depth + 1
+                continue
+            return None
+        if tok.kind == "op" and tok.text in _CONNECTIVES:
+            out.append(tok.text)
+            pos, operand = pos + 1, True
+        elif tok.kind == "id" and tok.text in _BINARY_TEMPORAL:
+            end = bound(pos + 1)
+            out.append(text(pos, end))
+            pos, operand, temporal = end, True, True
+        elif tok.kind == "op" and tok.text == ")" and depth > 0:
+            out.append(")")
+            pos, depth = pos + 1, depth - 1
+        else:
+            return None
+    if operand or depth or not atoms or not temporal:
+        return None
+    return " ".join(out), tuple(atoms.items())
 
 
 def _is_ltl(path: str) -> bool:

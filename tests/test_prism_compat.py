@@ -317,3 +317,28 @@ def test_storm_errors_of_files_the_rewrite_cannot_help_are_storms(tmp_path):
     path.write_text("const int a = b;\nconst int b = a;\nmdp\nmodule m s : [0..1]; [] true -> (s'=0); endmodule\n")
     with pytest.raises(ModelLoadError, match="bad.prism"):
         load_model(path)
+
+
+def test_ltl_with_state_formula_atoms(tmp_path):
+    # PRISM's dtmc_pctl.prism.cosafe.props asks Pmin=? [ X F s>=2 ]; atoms are state formulas, not only labels
+    path = tmp_path / "walk.prism"
+    path.write_text(
+        "dtmc\n"
+        "module m\n"
+        "  s : [0..3] init 0;\n"
+        "  [] s=0 -> [0.2,0.4]:(s'=1) + [0.6,0.8]:(s'=3);\n"
+        "  [] s=1 -> (s'=2);\n"
+        "  [] s>=2 -> true;\n"
+        "endmodule\n"
+        'rewards "steps" true : 1; endrewards\n'
+    )
+    # X F s=2: the first step must go to 1 (then 2 follows): [0.2, 0.4]
+    result = bmdp_mc.check(path, "Pmax=? [ X F s=2 ]")
+    assert (result.lower, result.upper) == (pytest.approx(0.2), pytest.approx(0.4))
+    # several atoms, one inside X
+    both = bmdp_mc.check(path, "Pmax=? [ (s<2) U (s=2 & X s=2) ]")
+    assert (both.lower, both.upper) == (pytest.approx(0.2), pytest.approx(0.4))
+    # co-safe reward: X F s>=2 holds after 1 step on 0 -> 3 and after 2 on 0 -> 1 -> 2:
+    # 1 * P(3) + 2 * P(1), P(1) in [0.2, 0.4]
+    reward = bmdp_mc.check(path, 'R{"steps"}max=? [ X F s>=2 ]')
+    assert (reward.lower, reward.upper) == (pytest.approx(1.2), pytest.approx(1.4))

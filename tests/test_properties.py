@@ -122,3 +122,31 @@ def test_prism_precedence_in_check_queries():
     assert prop.kind == "ltl_reward"
     prop = parse_property('Pmax=? [F "a" & F "b"]')
     assert prop.kind == "ltl"
+
+
+@pytest.mark.parametrize(
+    "text, ltl, atoms",
+    [
+        ("Pmin=? [ X F s>=2 ]", 'X F "__atom0"', ["s>=2"]),
+        ('Pmax=? [ (s=0|s=1) U X "goal" ]', '"__atom0" U X "goal"', ["(s=0|s=1)"]),
+        ("Pmax=? [ (F s=2) & (F s=5) ]", '( F "__atom0" ) & ( F "__atom1" )', ["s=2", "s=5"]),
+        ('Pmax=? [ !(s=3) U ("a" | F s=4) ]', '! "__atom0" U ( "a" | F "__atom1" )', ["(s=3)", "s=4"]),
+        ("Pmax=? [ F s=1 & X F s=1 ]", '"__atom0"', None),
+        ('R{"r"}min=? [ X F x+1>=N ]', 'X F "__atom0"', ["x+1>=N"]),
+    ],
+)
+def test_ltl_atoms_may_be_state_formulas(text, ltl, atoms):
+    # PRISM's LTL takes state formulas as atoms (X F s>=2 in PRISM's dtmc_pctl.prism.cosafe.props)
+    prop = parse_property(text)
+    if atoms is None:  # one atom written twice is one label
+        assert prop.kind == "ltl" and prop.ltl == 'F "__atom0" & X F "__atom0"'
+        return
+    assert prop.kind in ("ltl", "ltl_reward")
+    assert prop.ltl == ltl and [f.text for _, f in prop.atoms] == atoms
+    assert prop.to_prism() == text.replace("=? [ ", "=? [").replace(" ]", "]")
+
+
+def test_ltl_atom_errors_stay_errors():
+    for text in ("Pmax=? [F goal &]", "Pmax=? [X (s=1]", "Pmax=? [s=1 U]"):
+        with pytest.raises(PropertyError):
+            parse_property(text)
