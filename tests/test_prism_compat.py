@@ -342,3 +342,23 @@ def test_ltl_with_state_formula_atoms(tmp_path):
     # 1 * P(3) + 2 * P(1), P(1) in [0.2, 0.4]
     reward = bmdp_mc.check(path, 'R{"steps"}max=? [ X F s>=2 ]')
     assert (reward.lower, reward.upper) == (pytest.approx(1.2), pytest.approx(1.4))
+
+
+def test_drn_with_labels_before_rewards(tmp_path):
+    # Storm's idtmc/tiny-03.drn writes "state 0 init [0]" (labels, then the state reward), which Storm's
+    # current parser reads and stormpy 2.0's refuses ("Unexpected token '[0]' among labels")
+    path = tmp_path / "tiny.drn"
+    path.write_text(
+        "@type: DTMC\n@value_type: double-interval\n@parameters\n\n@reward_models\ncost\n@nr_states\n4\n"
+        "@nr_choices\n4\n@model\n"
+        "state 0 init [0]\n\taction 0\n\t\t1 : [0.3, 0.7]\n\t\t2 : [0.3, 0.7]\n"
+        "state 1 [5]\n\taction 0\n\t\t3 : [1, 1]\n"
+        "state 2 [10]\n\taction 0\n\t\t3 : [1, 1]\n"
+        "state 3 target [0]\n\taction 0\n\t\t3 : [1, 1]\n"
+    )
+    model = load_model(path)
+    assert model.labels["target"].tolist() == [False, False, False, True]
+    assert model.rewards["cost"].state.tolist() == [0, 5, 10, 0]
+    # 5 * P(1) + 10 * P(2): nature sends 0.7 to the cheaper or the dearer successor
+    result = bmdp_mc.check(path, 'R=? [F "target"]')
+    assert (result.lower, result.upper) == (pytest.approx(6.5), pytest.approx(8.5))

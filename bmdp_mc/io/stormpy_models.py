@@ -148,14 +148,35 @@ def _constant(constant) -> object:
 
 
 def read_drn(path: str | os.PathLike) -> IMDP:
-    """Read a DRN file (Storm's explicit format) of an MDP or DTMC with interval or plain probabilities."""
+    """Read a DRN file (Storm's explicit format) of an MDP or DTMC with interval or plain probabilities.
+
+    State lines may give the labels before the state rewards (``state 0 init [0]``), which Storm's
+    current parser reads and stormpy 2.0's refuses; such a file is read with the rewards moved first.
+    """
+    from stormpy.exceptions import StormError
+
     sp = import_stormpy()
     options = sp.io.DirectEncodingParserOptions()
     options.build_choice_labeling = True
     with _storm_errors(path):
-        check_drn_text(read_text(path, error=ModelLoadError, kind="a DRN text file"), str(path))
-        model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(path), options=options)
+        text = read_text(path, error=ModelLoadError, kind="a DRN text file")
+        check_drn_text(text, str(path))
+        try:
+            model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(path), options=options)
+        except (RuntimeError, StormError) as exc:
+            rewritten = _DRN_LABELS_THEN_REWARDS.sub(r"\1 \3\2", text)
+            if "among labels" not in str(exc) or rewritten == text:
+                raise
+            with tempfile.TemporaryDirectory(prefix="bmdp_mc_") as tmp:
+                copy = Path(tmp) / Path(path).name
+                copy.write_text(rewritten)
+                model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(copy), options=options)
     return from_storm(model, source=path)
+
+
+#: A DRN state line with its labels before its rewards (``state 0 init [0]``, as in Storm's own
+#: ``idtmc/tiny-03.drn``, which Storm's current parser reads); Storm 2.0's parser wants ``state 0 [0] init``.
+_DRN_LABELS_THEN_REWARDS = re.compile(r"^(state\s+\d+)((?:\s+[^\s\[]+)+)\s+(\[[^\]\n]*\])[ \t]*$", re.M)
 
 
 def read_umb(path: str | os.PathLike) -> IMDP:
