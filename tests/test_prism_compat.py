@@ -362,3 +362,11 @@ def test_drn_with_labels_before_rewards(tmp_path):
     # 5 * P(1) + 10 * P(2): nature sends 0.7 to the cheaper or the dearer successor
     result = bmdp_mc.check(path, 'R=? [F "target"]')
     assert (result.lower, result.upper) == (pytest.approx(6.5), pytest.approx(8.5))
+
+
+def test_drn_rewrite_touches_only_state_lines_with_trailing_rewards():
+    from bmdp_mc.io.stormpy_models import _DRN_LABELS_THEN_REWARDS as pattern
+
+    plain = "state 0 init\n\taction a\n\t\t1 : [0.9, 1]\nstate 1 target\n\taction a\n\t\t1 : [1, 1]\n"
+    assert pattern.sub(r"\1 \3\2", plain) == plain
+    assert pattern.sub(r"\1 \3\2", "state 4 init goal [1.5, 2]\n") == "state 4 [1.5, 2] init goal\n"

@@ -176,7 +176,7 @@ def read_drn(path: str | os.PathLike) -> IMDP:
 
 #: A DRN state line with its labels before its rewards (``state 0 init [0]``, as in Storm's own
 #: ``idtmc/tiny-03.drn``, which Storm's current parser reads); Storm 2.0's parser wants ``state 0 [0] init``.
-_DRN_LABELS_THEN_REWARDS = re.compile(r"^(state\s+\d+)((?:\s+[^\s\[]+)+)\s+(\[[^\]\n]*\])[ \t]*$", re.M)
+_DRN_LABELS_THEN_REWARDS = re.compile(r"^(state[ \t]+\d+)((?:[ \t]+[^\s\[]+)+)[ \t]+(\[[^\]\n]*\])[ \t]*$", re.M)
 
 
 def read_umb(path: str | os.PathLike) -> IMDP:
