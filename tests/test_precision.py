@@ -246,8 +246,10 @@ def external_model(relative: str) -> Path | None:
     import os
 
     for folder in os.environ.get("BMDP_MC_EXTERNAL_MODELS", "").split(os.pathsep):
-        if folder and (Path(folder) / relative).is_file():
-            return Path(folder) / relative
+        # the folder holding idtmc/, or idtmc/ itself (as docs/formats.md sets it for test_export_external)
+        for base in (Path(folder), Path(folder).parent) if folder else ():
+            if (base / relative).is_file():
+                return base / relative
     return None
 
 
