@@ -370,3 +370,12 @@ def test_drn_rewrite_touches_only_state_lines_with_trailing_rewards():
     plain = "state 0 init\n\taction a\n\t\t1 : [0.9, 1]\nstate 1 target\n\taction a\n\t\t1 : [1, 1]\n"
     assert pattern.sub(r"\1 \3\2", plain) == plain
     assert pattern.sub(r"\1 \3\2", "state 4 init goal [1.5, 2]\n") == "state 4 [1.5, 2] init goal\n"
+
+
+def test_integer_value_of_a_double_constant(tmp_path):
+    # PRISM's robot-ltl.prism.args: -const e=0 for "const double e;" (Storm refuses an integer there)
+    path = tmp_path / "e.prism"
+    path.write_text("dtmc\nconst double e;\nmodule m\n  s : [0..1] init 0;\n"
+                    "  [] s=0 -> [0.5-e,0.5+e]:(s'=1) + [0.5-e,0.5+e]:(s'=0);\n  [] s=1 -> true;\nendmodule\n")
+    result = bmdp_mc.check(path, "P=? [F<=1 s=1]", constants=parse_constants("e=0"))
+    assert (result.lower, result.upper) == (0.5, 0.5)

@@ -96,6 +96,9 @@ def read_prism_with_constants(
         program = _parse_prism(sp, path, text)
         undefined = [c.name for c in program.constants if not c.defined]
         given = {name: value for name, value in (constants or {}).items() if name in undefined}
+        # PRISM reads -const e=0 for a double constant as 0.0; Storm refuses an integer there
+        doubles = {c.name for c in program.constants if not c.defined and c.expression_variable.has_rational_type()}
+        given = {name: float(value) if name in doubles and type(value) is int else value for name, value in given.items()}
         missing = [name for name in undefined if name not in given]
         if missing:
             raise ModelLoadError(
