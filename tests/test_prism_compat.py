@@ -294,6 +294,8 @@ def test_model_type_after_constants_and_constants_used_before_declared(tmp_path)
         "// a comment first\n"
         "const int top = 2*half;   // uses a constant declared below\n"
         "const double p;\n"
+        "global g : [0..1] init 0;  // an init before the model type\n"
+        'label "one" = g=1;         // the mdp keyword follows\n'
         "mdp\n"
         "const int half = 1;\n"
         "module m\n"

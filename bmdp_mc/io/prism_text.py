@@ -24,13 +24,13 @@ __all__ = ["storm_compatible"]
 
 _MODEL_TYPES = ("dtmc", "ctmc", "mdp", "pomdp", "ctmdp", "ma", "pta", "probabilistic", "stochastic",
                 "nondeterministic")
-_COMMENT = re.compile(r"//[^\n]*")
+_COMMENT = re.compile(r'//[^\n]*|"[^"\n]*"')
 _CONST = re.compile(r"\bconst\s+(?:(?:int|double|bool)\s+)?([A-Za-z_]\w*)\s*(?:=[^;]*)?;")
 _WORD = re.compile(r"[A-Za-z_]\w*")
 
 
 def _blank_comments(text: str) -> str:
-    """``text`` with every ``//`` comment replaced by spaces (offsets unchanged)."""
+    """``text`` with every ``//`` comment and every quoted name replaced by spaces (offsets unchanged)."""
     return _COMMENT.sub(lambda m: " " * len(m.group(0)), text)
 
 
@@ -61,9 +61,12 @@ def _top_level(code: str, pos: int) -> bool:
     """Whether ``pos`` lies outside every ``module ... endmodule``, ``rewards ... endrewards`` and
     declaration (``const``/``formula``/``label`` up to ``;``)."""
     before = code[:pos]
-    for opening, closing in (("module", "endmodule"), ("rewards", "endrewards"), ("init", "endinit")):
+    for opening, closing in (("module", "endmodule"), ("rewards", "endrewards")):
         if len(re.findall(rf"\b{opening}\b", before)) > len(re.findall(rf"\b{closing}\b", before)):
             return False
+    # an init ... endinit block (not the init of a variable declaration, which follows its range)
+    if len(re.findall(r"(?:^|;|\bend\w+)\s*init\b", before)) > len(re.findall(r"\bendinit\b", before)):
+        return False
     last = max(before.rfind(";"), -1)
     return not re.search(r"\b(const|formula|label|global)\b", before[last + 1:])
 
