@@ -53,6 +53,12 @@ def _toy() -> IMDP:
         ('"b" <=> s=3', [0, 1, 3, 4]),
         ("s/2 = 1", [2]),
         ("(s<2 ? x : s) = 3", [3]),
+        ("min(s=4 ? x : N+1, s) < 2", [0, 1]),
+        ("max(s, x, 3) = 4", [3, 4]),
+        ("func(max, s, 1) = 1", [0, 1]),
+        ("floor(x/2) = 2 | ceil(s/3) = 2", [1, 3, 4]),
+        ("pow(2, s) = 8 | mod(x, 4) = 1", [1, 2, 3]),
+        ("round(x/4) = 1 & log(pow(2, s), 2) >= 2", [3, 4]),
     ],
 )
 def test_state_formulas_on_states(text, states):
@@ -277,3 +283,101 @@ def test_props_file_labels_reach_ltl_queries(tmp_path):
     assert result.product is not None
     # through s4: jump at s0 (0.2) or go then jump at s1 ([0.4, 0.6])
     assert (result.lower, result.upper) == (pytest.approx(0.4), pytest.approx(0.6))
+
+
+# ---------------------------------------------------------------------- what PRISM reads and Storm does not
+def test_model_type_after_constants_and_constants_used_before_declared(tmp_path):
+    # PRISM accepts the model type after the constants and a constant defined from a later one
+    # (PRISM's own zeroconf_dl_int.prism and csma2_2_int.prism); Storm's parser refuses both.
+    path = tmp_path / "late.prism"
+    path.write_text(
+        "// a comment first\n"
+        "const int top = 2*half;   // uses a constant declared below\n"
+        "const double p;\n"
+        "global g : [0..1] init 0;  // an init before the model type\n"
+        'label "one" = g=1;         // the mdp keyword follows\n'
+        "mdp\n"
+        "const int half = 1;\n"
+        "module m\n"
+        "  s : [0..top] init 0;\n"
+        "  [go] s<top -> [p,p+0.1]:(s'=s+1) + [1-p-0.1,1-p]:(s'=s);\n"
+        "  [stay] s=top -> true;\n"
+        "endmodule\n"
+        "formula near = min(s, top-1) >= half;\n"
+        'label "end" = s=top;\n'
+    )
+    model = load_model(path, {"p": 0.5})
+    assert model.num_states == 3
+    # the chain reaches s=2 with probability 1 whatever nature does; F<=2: p^2 .. (p+0.1)^2
+    result = bmdp_mc.check(path, 'Pmax=? [F<=2 "end"]', constants={"p": 0.5})
+    assert (result.lower, result.upper) == (pytest.approx(0.25), pytest.approx(0.36))
+    assert bmdp_mc.check(path, "Pmax=? [F<=1 near]", constants={"p": 0.5}).upper == pytest.approx(0.6)
+
+
+def test_storm_errors_of_files_the_rewrite_cannot_help_are_storms(tmp_path):
+    path = tmp_path / "bad.prism"
+    path.write_text("const int a = b;\nconst int b = a;\nmdp\nmodule m s : [0..1]; [] true -> (s'=0); endmodule\n")
+    with pytest.raises(ModelLoadError, match="bad.prism"):
+        load_model(path)
+
+
+def test_ltl_with_state_formula_atoms(tmp_path):
+    # PRISM's dtmc_pctl.prism.cosafe.props asks Pmin=? [ X F s>=2 ]; atoms are state formulas, not only labels
+    path = tmp_path / "walk.prism"
+    path.write_text(
+        "dtmc\n"
+        "module m\n"
+        "  s : [0..3] init 0;\n"
+        "  [] s=0 -> [0.2,0.4]:(s'=1) + [0.6,0.8]:(s'=3);\n"
+        "  [] s=1 -> (s'=2);\n"
+        "  [] s>=2 -> true;\n"
+        "endmodule\n"
+        'rewards "steps" true : 1; endrewards\n'
+    )
+    # X F s=2: the first step must go to 1 (then 2 follows): [0.2, 0.4]
+    result = bmdp_mc.check(path, "Pmax=? [ X F s=2 ]")
+    assert (result.lower, result.upper) == (pytest.approx(0.2), pytest.approx(0.4))
+    # several atoms, one inside X
+    both = bmdp_mc.check(path, "Pmax=? [ (s<2) U (s=2 & X s=2) ]")
+    assert (both.lower, both.upper) == (pytest.approx(0.2), pytest.approx(0.4))
+    # co-safe reward: X F s>=2 holds after 1 step on 0 -> 3 and after 2 on 0 -> 1 -> 2:
+    # 1 * P(3) + 2 * P(1), P(1) in [0.2, 0.4]
+    reward = bmdp_mc.check(path, 'R{"steps"}max=? [ X F s>=2 ]')
+    assert (reward.lower, reward.upper) == (pytest.approx(1.2), pytest.approx(1.4))
+
+
+def test_drn_with_labels_before_rewards(tmp_path):
+    # Storm's idtmc/tiny-03.drn writes "state 0 init [0]" (labels, then the state reward), which Storm's
+    # current parser reads and stormpy 2.0's refuses ("Unexpected token '[0]' among labels")
+    path = tmp_path / "tiny.drn"
+    path.write_text(
+        "@type: DTMC\n@value_type: double-interval\n@parameters\n\n@reward_models\ncost\n@nr_states\n4\n"
+        "@nr_choices\n4\n@model\n"
+        "state 0 init [0]\n\taction 0\n\t\t1 : [0.3, 0.7]\n\t\t2 : [0.3, 0.7]\n"
+        "state 1 [5]\n\taction 0\n\t\t3 : [1, 1]\n"
+        "state 2 [10]\n\taction 0\n\t\t3 : [1, 1]\n"
+        "state 3 target [0]\n\taction 0\n\t\t3 : [1, 1]\n"
+    )
+    model = load_model(path)
+    assert model.labels["target"].tolist() == [False, False, False, True]
+    assert model.rewards["cost"].state.tolist() == [0, 5, 10, 0]
+    # 5 * P(1) + 10 * P(2): nature sends 0.7 to the cheaper or the dearer successor
+    result = bmdp_mc.check(path, 'R=? [F "target"]')
+    assert (result.lower, result.upper) == (pytest.approx(6.5), pytest.approx(8.5))
+
+
+def test_drn_rewrite_touches_only_state_lines_with_trailing_rewards():
+    from bmdp_mc.io.stormpy_models import _DRN_LABELS_THEN_REWARDS as pattern
+
+    plain = "state 0 init\n\taction a\n\t\t1 : [0.9, 1]\nstate 1 target\n\taction a\n\t\t1 : [1, 1]\n"
+    assert pattern.sub(r"\1 \3\2", plain) == plain
+    assert pattern.sub(r"\1 \3\2", "state 4 init goal [1.5, 2]\n") == "state 4 [1.5, 2] init goal\n"
+
+
+def test_integer_value_of_a_double_constant(tmp_path):
+    # PRISM's robot-ltl.prism.args: -const e=0 for "const double e;" (Storm refuses an integer there)
+    path = tmp_path / "e.prism"
+    path.write_text("dtmc\nconst double e;\nmodule m\n  s : [0..1] init 0;\n"
+                    "  [] s=0 -> [0.5-e,0.5+e]:(s'=1) + [0.5-e,0.5+e]:(s'=0);\n  [] s=1 -> true;\nendmodule\n")
+    result = bmdp_mc.check(path, "P=? [F<=1 s=1]", constants=parse_constants("e=0"))
+    assert (result.lower, result.upper) == (0.5, 0.5)

@@ -91,10 +91,14 @@ def read_prism_with_constants(
     """:func:`read_prism`, plus the values of all the model's constants (given and defined in the file)."""
     sp = import_stormpy()
     with _storm_errors(path):
-        check_prism_text(read_text(path, error=ModelLoadError, kind="a PRISM-language text file"), str(path), constants)
-        program = on_big_stack(sp.parse_prism_program, str(path))
+        text = read_text(path, error=ModelLoadError, kind="a PRISM-language text file")
+        check_prism_text(text, str(path), constants)
+        program = _parse_prism(sp, path, text)
         undefined = [c.name for c in program.constants if not c.defined]
         given = {name: value for name, value in (constants or {}).items() if name in undefined}
+        # PRISM reads -const e=0 for a double constant as 0.0; Storm refuses an integer there
+        doubles = {c.name for c in program.constants if not c.defined and c.expression_variable.has_rational_type()}
+        given = {name: float(value) if name in doubles and type(value) is int else value for name, value in given.items()}
         missing = [name for name in undefined if name not in given]
         if missing:
             raise ModelLoadError(
@@ -113,6 +117,30 @@ def read_prism_with_constants(
     return from_storm(model, source=path), values
 
 
+def _parse_prism(sp, path: str | os.PathLike, text: str):
+    """Storm's program of the PRISM file ``path``; where Storm refuses what PRISM accepts (the model type
+    after the constants, a constant used before its declaration), the text rewritten by
+    :func:`~bmdp_mc.io.prism_text.storm_compatible` (same lines), else Storm's error."""
+    from stormpy.exceptions import StormError
+
+    from .prism_text import storm_compatible
+
+    try:
+        return on_big_stack(sp.parse_prism_program, str(path))
+    except (RuntimeError, StormError):
+        rewritten = storm_compatible(text)
+        if rewritten == text:
+            raise
+    with tempfile.TemporaryDirectory(prefix="bmdp_mc_") as tmp:
+        copy = Path(tmp) / Path(path).name
+        copy.write_text(rewritten)
+        try:
+            return on_big_stack(sp.parse_prism_program, str(copy))
+        except (RuntimeError, StormError):
+            pass
+    return on_big_stack(sp.parse_prism_program, str(path))  # the original's error
+
+
 def _constant(constant) -> object:
     expr = constant.definition
     if expr.has_boolean_type():
@@ -123,14 +151,35 @@ def _constant(constant) -> object:
 
 
 def read_drn(path: str | os.PathLike) -> IMDP:
-    """Read a DRN file (Storm's explicit format) of an MDP or DTMC with interval or plain probabilities."""
+    """Read a DRN file (Storm's explicit format) of an MDP or DTMC with interval or plain probabilities.
+
+    State lines may give the labels before the state rewards (``state 0 init [0]``), which Storm's
+    current parser reads and stormpy 2.0's refuses; such a file is read with the rewards moved first.
+    """
+    from stormpy.exceptions import StormError
+
     sp = import_stormpy()
     options = sp.io.DirectEncodingParserOptions()
     options.build_choice_labeling = True
     with _storm_errors(path):
-        check_drn_text(read_text(path, error=ModelLoadError, kind="a DRN text file"), str(path))
-        model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(path), options=options)
+        text = read_text(path, error=ModelLoadError, kind="a DRN text file")
+        check_drn_text(text, str(path))
+        try:
+            model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(path), options=options)
+        except (RuntimeError, StormError) as exc:
+            rewritten = _DRN_LABELS_THEN_REWARDS.sub(r"\1 \3\2", text)
+            if "among labels" not in str(exc) or rewritten == text:
+                raise
+            with tempfile.TemporaryDirectory(prefix="bmdp_mc_") as tmp:
+                copy = Path(tmp) / Path(path).name
+                copy.write_text(rewritten)
+                model = on_big_stack(sp.build_model_from_drn[sp.Interval], str(copy), options=options)
     return from_storm(model, source=path)
+
+
+#: A DRN state line with its labels before its rewards (``state 0 init [0]``, as in Storm's own
+#: ``idtmc/tiny-03.drn``, which Storm's current parser reads); Storm 2.0's parser wants ``state 0 [0] init``.
+_DRN_LABELS_THEN_REWARDS = re.compile(r"^(state[ \t]+\d+)((?:[ \t]+[^\s\[]+)+)[ \t]+(\[[^\]\n]*\])[ \t]*$", re.M)
 
 
 def read_umb(path: str | os.PathLike) -> IMDP:
