@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from bmdp_mc.solvers import solve_reachability
+from bmdp_mc.solvers import IVI, Problem, solve
 from bmdp_mc.solvers import _kernels
 from bmdp_mc.solvers._random import random_imdp
 
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     if _kernels.enabled():
         _kernels.compiled()  # load them now: from here on they serve every size
     for nature in ("min", "max"):
-        solve_reachability(warm, warm.labels["goal"], nature=nature, kernels="numba")
+        solve(Problem.reach(warm, warm.labels["goal"], nature=nature), IVI(kernels="numba"))
     relative = not args.absolute
     storm_solve(storm_model(warm, warm.labels), 'Pmax=? [F "goal"]', "ROBUST", args.precision, relative)
 
@@ -113,11 +113,11 @@ def main(argv=None) -> int:
             storm_s, native_s = np.inf, np.inf
             for _ in range(args.repeat):
                 sv, s_sec = storm_solve(smodel, 'Pmax=? [F "goal"]', mode, args.precision, relative)
-                sol = solve_reachability(model, goal, nature=nature, precision=args.precision, relative=relative,
-                                         kernels=args.kernels)
+                sol = solve(Problem.reach(model, goal, nature=nature),
+                            IVI(precision=args.precision, relative=relative, kernels=args.kernels))
                 storm_s, native_s = min(storm_s, s_sec), min(native_s, sol.seconds)
             # relative errors against a reference certified within 1e-10 relative (not timed)
-            ref = solve_reachability(model, goal, nature=nature, precision=1e-10).values
+            ref = solve(Problem.reach(model, goal, nature=nature), IVI(precision=1e-10)).values
             storm_err, native_err = relative_error(sv, ref), relative_error(sol.values, ref)
             line = (f"| {n:,} | {model.num_choices:,} | {model.num_transitions:,} | {mode} | {build:.2f} | "
                     f"{storm_s:.3f} | {native_s:.3f} | {sol.iterations} | {native_s / storm_s:.2f} | "

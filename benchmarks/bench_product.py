@@ -15,7 +15,7 @@ import numpy as np
 from bmdp_mc.imdp import IMDP
 from bmdp_mc.ltl import to_dfa
 from bmdp_mc.product import ACCEPT_LABEL, build_product
-from bmdp_mc.solvers.ivi import solve_reachability
+from bmdp_mc.solvers import Problem, Storm, solve
 
 PHI_G = '(!"p9" U ("p1"|"p3")) & (!"p9" U ("p2"|"p4")) & (!"p9" U ("p5"|"p6"|"p7"|"p8")) & F "p9"'
 
@@ -50,7 +50,7 @@ def run(n: int, *, storm: bool) -> dict[str, object]:
     product = build_product(model, dfa)
     t2 = time.perf_counter()
     target = product.imdp.labels[ACCEPT_LABEL]
-    sol = solve_reachability(product.imdp, target, maximize=True, nature="min")
+    sol = solve(Problem.reach(product.imdp, target))
     t3 = time.perf_counter()
     row: dict[str, object] = {
         "states": n,
@@ -65,10 +65,8 @@ def run(n: int, *, storm: bool) -> dict[str, object]:
         "pmax": float(sol.values[product.initial]),
     }
     if storm:
-        from bmdp_mc.solvers.storm import storm_reachability
-
         t4 = time.perf_counter()
-        values, _ = storm_reachability(product.imdp, target, maximize=True, nature="min")
+        values = solve(Problem.reach(product.imdp, target), Storm()).values
         row["storm_s"] = time.perf_counter() - t4
         row["storm_pmax"] = float(values[product.initial])
     return row

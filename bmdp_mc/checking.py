@@ -4,11 +4,10 @@ The two numbers of every answer are the two resolutions of the intervals by natu
 minimises the probability, ``upper`` when it maximises it (for ``Pmax`` these are Storm's ``ROBUST`` and
 ``COOPERATIVE``, for ``Pmin`` the other way round), each optimised by the controller as the query says.
 
-Engines: ``native`` (:mod:`bmdp_mc.solvers.ivi`), ``storm`` (:mod:`bmdp_mc.solvers.storm`) and ``both``,
-which reports the native values plus the comparison made by :func:`bmdp_mc.solvers.storm.cross_check`.
+Engines: ``native`` (:class:`bmdp_mc.solvers.IVI`), ``storm`` (:class:`bmdp_mc.solvers.Storm`) and ``both``,
+which reports the native values plus the comparison made by :func:`bmdp_mc.solvers.compare`.
 
-Expected-reward queries (``R{"r"}max=? [F phi]``, ``R...=? [C<=k]``) are solved by
-:mod:`bmdp_mc.solvers.rewards` and compared by :func:`bmdp_mc.solvers.storm.cross_check_reward`; their
+Expected-reward queries (``R{"r"}max=? [F phi]``, ``R...=? [C<=k]``) are solved and compared the same way; their
 ``lower``/``upper`` are the values with nature minimising / maximising the reward (``inf`` where the target
 is not reached almost surely).
 
@@ -37,6 +36,7 @@ from .io.explicit import read_explicit
 from .io.stormpy_models import read_drn, read_prism, read_prism_with_constants, read_umb
 from .properties import Property, parse_property
 from .props_file import PropsFile, read_props_file
+from .solvers import DEFAULT_PRECISION, IVI, Controller, Problem, Storm, compare, solve_natures
 from .state_formula import StateFormula, prism_formulas, tokenize
 from .textfile import read_text
 
@@ -313,9 +313,9 @@ def check_model(
     :class:`~bmdp_mc.state_formula.StateFormula`), ``labels`` extra labels (a properties file's) besides
     the model's; ``precision``, ``relative`` as in :func:`check`.
     """
-    from .solvers.ivi import resolve_precision
-
-    precision, relative = resolve_precision(precision, relative)
+    precision = DEFAULT_PRECISION if precision is None else float(precision)
+    relative = True if relative is None else bool(relative)
+    IVI(precision=precision)  # checks the precision before anything is loaded or parsed
     if engine not in ENGINES:
         raise BmdpError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
     constants = dict(constants or {})
@@ -364,35 +364,18 @@ def _value(prop: Property, result: Result, deterministic: bool) -> float | None:
 
 def _check_probability(model: IMDP, prop: Property, engine: str, constants, labels, precision: float,
                        relative: bool) -> Result:
-    from .solvers.storm import cross_check, storm_interval
-
     solved, target, constraint, product, dual = _reachability_problem(model, prop, constants, labels)
-    next_step = prop.temporal == "X"
     # the dual of G, W, R: 1 - P[the negated until], the controller's and nature's optimisation reversed
-    query = dict(constraint=constraint, steps=prop.steps, maximize=prop.maximize != dual)
-    seconds: dict[str, float] = {"load": 0.0}
-    extra: dict = {}
-    if engine == "storm":
-        tick = perf_counter()
-        low, high = storm_interval(solved, target, **query, next_step=next_step)
-        seconds["storm"] = perf_counter() - tick
-        extra["error_bound"] = None
+    controller = Controller.MAX if prop.maximize != dual else Controller.MIN
+    if prop.temporal == "X":
+        problem = Problem.next(solved, target, controller=controller)
     else:
-        from .solvers.ivi import solve_interval, solve_next
-
-        tick = perf_counter()
-        if next_step:
-            solutions = tuple(solve_next(solved, target, maximize=query["maximize"], nature=nat) for nat in ("min", "max"))
-        else:
-            solutions = solve_interval(solved, target, **query, precision=precision, relative=relative, complement=dual)
-        seconds["solve"] = perf_counter() - tick
-        low, high = ((sol.values, sol.policy) for sol in solutions)
-        extra["converged"] = bool(all(sol.converged for sol in solutions))
-        extra["error_bound"] = max(sol.error_at(solved.initial) for sol in solutions)
+        problem = Problem.reach(solved, target, constraint=constraint, steps=prop.steps, controller=controller)
+    native = IVI(precision=precision, relative=relative, complement=dual)
+    seconds, extra, low, high = _solve(problem, engine, native)
     if engine == "both":
-        storm_precision, storm_relative = (1e-14, False) if dual else (STORM_PRECISION, True)
-        compared = cross_check(solved, target, **query, native=(low[0], high[0]), next_step=next_step,
-                               precision=storm_precision, relative=storm_relative)
+        storm = Storm(precision=1e-14, relative=False) if dual else Storm(precision=STORM_PRECISION, relative=True)
+        compared = compare(problem, native, storm, given=(low[0], high[0]))
         extra.update(_comparison(compared, solved.initial, seconds, dual=dual))
         extra["agreement"] = max(AGREEMENT, 2 * precision)
     if dual:
@@ -403,9 +386,6 @@ def _check_probability(model: IMDP, prop: Property, engine: str, constants, labe
 
 def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels, precision: float,
                   relative: bool) -> Result:
-    from .solvers.rewards import solve_reward_interval
-    from .solvers.storm import cross_check_reward, storm_reward_interval
-
     rewards = _reward_structure(model, prop)
     target, product = None, None
     if prop.kind == "reward":
@@ -413,26 +393,36 @@ def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels, p
     elif prop.kind == "ltl_reward":
         product = _product(model, prop, labels)
         model, target, rewards = product.imdp, product.accepting, _product_rewards(product, rewards)
-    query = dict(steps=prop.steps, maximize=prop.maximize)
-    seconds: dict[str, float] = {"load": 0.0}
-    extra: dict = {}
-    if engine == "storm":
-        tick = perf_counter()
-        low, high = storm_reward_interval(model, rewards, target, **query)
-        seconds["storm"] = perf_counter() - tick
+    controller = Controller.MAX if prop.maximize else Controller.MIN
+    if prop.steps is None:
+        problem = Problem.reward(model, rewards, target, controller=controller)
     else:
-        tick = perf_counter()
-        solutions = solve_reward_interval(model, rewards, target, **query)
-        seconds["solve"] = perf_counter() - tick
-        low, high = ((s.values, s.policy) for s in solutions)
-        extra["converged"] = bool(all(s.converged for s in solutions))
+        problem = Problem.cumulative(model, rewards, prop.steps, target=target, controller=controller)
+    seconds, extra, low, high = _solve(problem, engine, IVI())
     extra["error_bound"] = None  # expected rewards: value iteration with a stopping threshold, not certified
     if engine == "both":
-        compared = cross_check_reward(model, rewards, target, **query, native=(low[0], high[0]))
+        compared = compare(problem, given=(low[0], high[0]))
         extra.update(_comparison(compared, model.initial, seconds, reward=True))
         extra["agreement"] = max(AGREEMENT, 2 * precision)
     result = _result(prop, engine, model, low, high, seconds, product, extra)
     return dataclasses.replace(result, precision=precision, relative=relative)
+
+
+def _solve(problem: Problem, engine: str, native: IVI) -> tuple[dict[str, float], dict, tuple, tuple]:
+    """Both resolutions of nature of ``problem`` by the engine's solver: the timings (``storm`` or
+    ``solve``), what the result reports of the solve (``converged``, ``error_bound`` at the initial state),
+    and the (values, policy) pairs with nature pessimistic and optimistic."""
+    storm = engine == "storm"
+    tick = perf_counter()
+    solutions = solve_natures(problem, Storm() if storm else native)
+    seconds = {"load": 0.0, "storm" if storm else "solve": perf_counter() - tick}
+    if storm:
+        extra = {"error_bound": None}
+    else:
+        extra = {"converged": bool(all(s.converged for s in solutions)),
+                 "error_bound": max(s.error_at(problem.model.initial) for s in solutions)}
+    low, high = ((s.values, s.policy) for s in solutions)
+    return seconds, extra, low, high
 
 
 def _product_rewards(product: Product, rewards: Rewards) -> Rewards:

@@ -8,7 +8,7 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
   optimal pessimistic value, its upper value comes from evaluating the fixed policy with nature
   maximising (the product restricted to the chosen choice at every state, solved again).
 * **Precision.** Every end of a range is a sound bound. A lower end is value iteration from below
-  (:func:`~bmdp_mc.solvers.ivi.solve_reachability` with ``certify="below"``), always below the exact
+  (:class:`~bmdp_mc.solvers.IVI` with ``certify="below"``), always below the exact
   value; for the pessimistic policy its distance to it is certified by the greedy pair's exact value (a
   sparse LU factorisation), for the optimistic one not (``certify="lower"``). An upper end is the upper
   end of a bracket certified to 1e-6 relative by the solver's optimistic try or interval iteration
@@ -50,7 +50,7 @@ from .imdp import IMDP
 from .ltl import to_dfa
 from .npzfile import read_members, typed_meta, write_members
 from .product import Product, build_product
-from .solvers.ivi import ReachabilitySolution, solve_reachability
+from .solvers import IVI, Nature, Problem, Solution, solve
 
 if TYPE_CHECKING:
     from .abstraction import Abstraction
@@ -269,7 +269,7 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
          kernels: str = "auto") -> Plan:
     """Pessimistic and optimistic policies of the co-safe LTL ``spec`` over the abstraction's regions,
     from ``start`` (default: the workspace's start point). ``kernels`` is passed to the solver
-    (:func:`bmdp_mc.solvers.ivi.solve_reachability`)."""
+    (:class:`bmdp_mc.solvers.IVI`)."""
     t0 = time.perf_counter()
     A = abstraction
     regions = tuple(A.triangulation.region_names)
@@ -292,17 +292,20 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     lower_target = product.accepting
     upper_target = lower_target | (product.model_state == A.unresolved)
     # lower ends from below (sound, see the module docstring), upper ends certified
-    pess = solve_reachability(product.imdp, lower_target, nature="min", kernels=kernels, certify="below")
-    opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels, max_iterations=UPPER_ITERATIONS)
+    below, upper = IVI(kernels=kernels, certify="below"), IVI(kernels=kernels, max_iterations=UPPER_ITERATIONS)
+    pessimistic, optimistic = Nature.PESSIMISTIC, Nature.OPTIMISTIC
+    pess = solve(Problem.reach(product.imdp, lower_target, nature=pessimistic), below)
+    opt = solve(Problem.reach(product.imdp, upper_target, nature=optimistic), upper)
     pess_policy, opt_policy = pess.policy, opt.policy
     t3 = time.perf_counter()
     pess_chain = restrict(product.imdp, pess_policy)
-    pess_upper = solve_reachability(pess_chain, upper_target, nature="max", kernels=kernels,
-                                    max_iterations=UPPER_ITERATIONS)
+    pess_upper = solve(Problem.reach(pess_chain, upper_target, nature=optimistic), upper)
     # the optimistic policy's worst case (it counts on nature's help; not meant to be executed): a sound lower
     # bound, not certified (its values are tiny and slowly rising, the pair's factorisation costs a second)
-    opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="lower")
-    bounded = solve_reachability(pess_chain, lower_target, nature="min", steps=BOUNDED_STEPS, kernels=kernels).values
+    opt_lower = solve(Problem.reach(restrict(product.imdp, opt_policy), lower_target, nature=pessimistic),
+                      IVI(kernels=kernels, certify="lower"))
+    bounded = solve(Problem.reach(pess_chain, lower_target, steps=BOUNDED_STEPS, nature=pessimistic),
+                    IVI(kernels=kernels)).values
     t4 = time.perf_counter()
 
     absorbing = product.absorbing
@@ -337,7 +340,7 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     return Plan(spec, A, dfa, product, hybrid, point, q0, seconds, errors)
 
 
-def _width(solution: ReachabilitySolution, state: int) -> float:
+def _width(solution: Solution, state: int) -> float:
     """The certified bracket's width at ``state`` (the distance of either end to the exact value); ``inf``
     where only the lower end is certified."""
     if solution.error_at(state) == math.inf:
@@ -371,17 +374,10 @@ def restrict(model: IMDP, policy: np.ndarray) -> IMDP:
 def evaluate_policy(model: IMDP, policy: np.ndarray, target: np.ndarray, *, nature: str,
                     kernels: str = "auto", certify: str = "both") -> np.ndarray:
     """(n,) probability of reaching ``target`` under the fixed local choice ``policy``, nature
-    minimising (``"min"``) or maximising (``"max"``); ``certify`` as in
-    :func:`~bmdp_mc.solvers.ivi.solve_reachability` (``"below"``: a sound lower bound)."""
-    return _evaluate(model, policy, target, nature=nature, kernels=kernels, certify=certify).values
-
-
-def _evaluate(model: IMDP, policy: np.ndarray, target: np.ndarray, *, nature: str, kernels: str,
-              certify: str = "both", **solver) -> ReachabilitySolution:
-    """The solution of :func:`evaluate_policy` (with its bracket); ``solver``: more keywords of
-    :func:`~bmdp_mc.solvers.ivi.solve_reachability`."""
-    return solve_reachability(restrict(model, policy), target, nature=nature, kernels=kernels, certify=certify,
-                              **solver)
+    minimising (``"min"``) or maximising (``"max"``); ``certify`` as in :class:`~bmdp_mc.solvers.IVI`
+    (``"below"``: a sound lower bound)."""
+    problem = Problem.reach(restrict(model, policy), target, nature=Nature(nature))
+    return solve(problem, IVI(kernels=kernels, certify=certify)).values
 
 
 def _dead(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:

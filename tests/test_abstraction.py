@@ -22,7 +22,7 @@ from bmdp_mc.abstraction.validate import entry_point, validate
 from chain_oracle import chain_point_mdp
 from bmdp_mc.errors import AbstractionFileError
 from bmdp_mc.planning import plan
-from bmdp_mc.solvers.ivi import solve_reachability
+from bmdp_mc.solvers import Problem, solve
 
 
 def _merged(a, state, action, landing, rows):
@@ -190,8 +190,8 @@ def test_the_chain_as_a_point_mdp_lies_inside_the_range(small):
     MDP; its optimal value lies inside the abstraction's range at the start."""
     model = chain_point_mdp(small)
     goal = model.labels["goal"]
-    lower_value = solve_reachability(model, goal, nature="min").values[model.initial]
-    upper_value = solve_reachability(model, goal | model.labels["unresolved"], nature="max").values[model.initial]
+    lower_value = solve(Problem.reach(model, goal, nature="min")).values[model.initial]
+    upper_value = solve(Problem.reach(model, goal | model.labels["unresolved"], nature="max")).values[model.initial]
     result = plan(small, "F goal")
     assert result.pessimistic["lower"] <= lower_value + 1e-9
     assert upper_value <= result.optimistic["upper"] + 1e-9

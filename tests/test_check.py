@@ -1,5 +1,6 @@
 """``bmdp_mc.check`` and ``bmdp-mc check`` on the bundled examples: values, loading, CLI and errors."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -220,13 +221,13 @@ def test_cli_text(capsys):
 
 
 def test_cli_exit_1_when_storm_disagrees(capsys, monkeypatch):
-    real = storm.storm_interval
+    real = storm.solve_natures
 
     def perturbed(*args, **kwargs):
-        (low, lp), (high, hp) = real(*args, **kwargs)
-        return (low + 1e-4, lp), (high, hp)
+        low, high = real(*args, **kwargs)
+        return dataclasses.replace(low, values=low.values + 1e-4), high
 
-    monkeypatch.setattr(storm, "storm_interval", perturbed)
+    monkeypatch.setattr(storm, "solve_natures", perturbed)
     status, out, _ = run_cli(capsys, GRID, 'Pmax=? [F "goal"]', "--engine", "both", "--json", "--precision", "1e-10")
     data = json.loads(out)
     assert status == 1 and data["max_abs_diff"] == pytest.approx(1e-4, rel=1e-3) and data["agrees"] is False

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bmdp_mc import IMDP
-from bmdp_mc.solvers import ReachabilitySolution, solve_interval, solve_reachability
+from bmdp_mc.solvers import IVI, Problem, Solution, solve, solve_natures
 from bmdp_mc.solvers import _kernels
 from bmdp_mc.solvers._random import random_imdp
 
@@ -144,22 +144,22 @@ def test_issue_example_zero_lower_bound():
     m = issue_example()
     goal = m.labels["goal"]
     # pessimistic Pmax: under a nature may give the goal nothing and loop at s0 forever (value 0), so b: 0.3
-    low = solve_reachability(m, goal, maximize=True, nature="min")
+    low = solve(Problem.reach(m, goal, nature="min"))
     assert low.values[0] == pytest.approx(0.3, abs=1e-12)
     assert low.policy[0] == 1 and low.converged
     # a ties with b in one Bellman step (0.3 + 0 vs 0.3) but as a policy it loops forever: value 0
     assert choice_value(m, 0, low.values, "min") == pytest.approx(0.3, abs=1e-12)
     assert oracle_values(fix_policy(m, np.array([0, 0, 0])), goal, nature="min")[0] == 0.0
-    assert solve_reachability(fix_policy(m, low.policy), goal, nature="min").values[0] == pytest.approx(0.3)
+    assert solve(Problem.reach(fix_policy(m, low.policy), goal, nature="min")).values[0] == pytest.approx(0.3)
     # optimistic Pmax: under a nature gives the goal mass >= some positive amount at every visit: 1
-    high = solve_reachability(m, goal, maximize=True, nature="max")
+    high = solve(Problem.reach(m, goal, nature="max"))
     assert high.values[0] == 1.0 and high.policy[0] == 0
     # Pmin: nature max makes a reach the goal surely, b gives at most 0.5; nature min makes a loop: 0
-    assert solve_reachability(m, goal, maximize=False, nature="max").values[0] == pytest.approx(0.5, abs=1e-12)
-    assert solve_reachability(m, goal, maximize=False, nature="min").values[0] == 0.0
+    assert solve(Problem.reach(m, goal, controller="min", nature="max")).values[0] == pytest.approx(0.5, abs=1e-12)
+    assert solve(Problem.reach(m, goal, controller="min", nature="min")).values[0] == 0.0
     # clamping 0 to a tiny epsilon changes the answer qualitatively (what the exact treatment avoids)
     clamped = m.replace(lower=np.where(m.lower == 0, 1e-9, m.lower))
-    assert solve_reachability(clamped, goal, nature="min").values[0] == pytest.approx(1.0, abs=1e-6)
+    assert solve(Problem.reach(clamped, goal, nature="min")).values[0] == pytest.approx(1.0, abs=1e-6)
 
 
 def test_issue_example_bounded():
@@ -167,15 +167,15 @@ def test_issue_example_bounded():
     goal = m.labels["goal"]
     # nature max under a: goal gets 0.6 each step: 1 - 0.4^k
     for k in (0, 1, 2, 5):
-        v = solve_reachability(m, goal, steps=k, nature="max").values[0]
+        v = solve(Problem.reach(m, goal, steps=k, nature="max")).values[0]
         assert v == pytest.approx(1 - 0.4**k if k else 0.0, abs=1e-12)
-    assert solve_reachability(m, goal, steps=4, nature="min").values[0] == pytest.approx(0.3, abs=1e-12)
+    assert solve(Problem.reach(m, goal, steps=4, nature="min")).values[0] == pytest.approx(0.3, abs=1e-12)
 
 
 def test_solution_type_and_solve_interval():
     m = issue_example()
-    low, high = solve_interval(m, m.labels["goal"])
-    assert isinstance(low, ReachabilitySolution)
+    low, high = solve_natures(Problem.reach(m, m.labels["goal"]))
+    assert isinstance(low, Solution)
     assert low.values.dtype == np.float64 and low.policy.dtype == np.int64
     assert low.values.shape == (3,) and low.policy.shape == (3,)
     assert (low.values <= high.values).all()
@@ -208,7 +208,7 @@ def tie_models():
 def test_policy_attains_where_naive_argmax_loops(index, nature):
     model, expected = list(tie_models())[index]
     goal = model.labels["goal"]
-    sol = solve_reachability(model, goal, nature=nature, tolerance=1e-14)
+    sol = solve(Problem.reach(model, goal, nature=nature), IVI(precision=1e-14, relative=False))
     if expected is not None:
         assert sol.values[0] == pytest.approx(expected, abs=1e-12)
     # the naive policy: the first choice whose one-step value equals the state's value
@@ -221,7 +221,7 @@ def test_policy_attains_where_naive_argmax_loops(index, nature):
     assert naive_value < sol.values[0] - 0.1  # the first choice loops
     attained = oracle_values(fix_policy(model, sol.policy), goal, nature=nature)[0]
     assert attained == pytest.approx(sol.values[0], abs=1e-9)
-    again = solve_reachability(fix_policy(model, sol.policy), goal, nature=nature, tolerance=1e-14)
+    again = solve(Problem.reach(fix_policy(model, sol.policy), goal, nature=nature), IVI(precision=1e-14, relative=False))
     assert again.values[0] == pytest.approx(sol.values[0], abs=1e-9)
 
 
@@ -238,20 +238,20 @@ def test_until_semantics():
         labels={"goal": [3], "c": [0, 1]},
     )
     goal, c = m.labels["goal"], m.labels["c"]
-    assert solve_reachability(m, goal).values[0] == pytest.approx(0.6 * 0.5 + 0.4, abs=1e-12)
-    assert solve_reachability(m, goal, constraint=c).values[0] == pytest.approx(0.2 * 0.5, abs=1e-12)
-    assert solve_reachability(m, goal, constraint=c, nature="max").values[0] == pytest.approx(0.3, abs=1e-12)
-    assert solve_reachability(m, goal, constraint=c, steps=1).values[0] == 0.0
-    assert solve_reachability(m, goal, constraint=c, steps=2).values[0] == pytest.approx(0.1, abs=1e-12)
+    assert solve(Problem.reach(m, goal)).values[0] == pytest.approx(0.6 * 0.5 + 0.4, abs=1e-12)
+    assert solve(Problem.reach(m, goal, constraint=c)).values[0] == pytest.approx(0.2 * 0.5, abs=1e-12)
+    assert solve(Problem.reach(m, goal, constraint=c, nature="max")).values[0] == pytest.approx(0.3, abs=1e-12)
+    assert solve(Problem.reach(m, goal, constraint=c, steps=1)).values[0] == 0.0
+    assert solve(Problem.reach(m, goal, constraint=c, steps=2)).values[0] == pytest.approx(0.1, abs=1e-12)
     # target states count even outside the constraint
-    assert solve_reachability(m, goal, constraint=np.zeros(5, dtype=bool)).values.tolist() == [0, 0, 0, 1, 0]
+    assert solve(Problem.reach(m, goal, constraint=np.zeros(5, dtype=bool))).values.tolist() == [0, 0, 0, 1, 0]
 
 
 def test_point_mdp_matches_linear_solve():
     # a plain MDP with one choice per state: values solve (I - P) x = b on the transient states
     m = random_imdp(30, choices=1, successors=3, exits=0.3, seed=4, point_fraction=1.0)
     goal = m.labels["goal"]
-    sol = solve_reachability(m, goal, tolerance=1e-14)
+    sol = solve(Problem.reach(m, goal), IVI(precision=1e-14, relative=False))
     n = m.num_states
     P = np.zeros((n, n))
     for c in range(m.num_choices):
@@ -269,7 +269,7 @@ def test_point_mdp_matches_linear_solve():
 def test_unbounded_against_vertex_oracle(maximize, nature):
     for m in small_models(25, seed=11 + maximize + 2 * (nature == "max")):
         goal = m.labels["goal"]
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-13)
+        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=1e-13, relative=False))
         ref = oracle_values(m, goal, maximize=maximize, nature=nature)
         assert np.abs(sol.values - ref).max() < 1e-6, (m.to_dict(), sol.values, ref)
         assert sol.converged
@@ -281,11 +281,11 @@ def test_until_and_bounded_against_vertex_oracle(maximize, nature):
     for m in small_models(15, seed=21 + maximize + 2 * (nature == "max")):
         goal = m.labels["goal"]
         c = rng.random(m.num_states) < 0.7
-        sol = solve_reachability(m, goal, constraint=c, maximize=maximize, nature=nature, tolerance=1e-13)
+        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", constraint=c, nature=nature), IVI(precision=1e-13, relative=False))
         ref = oracle_values(m, goal, constraint=c, maximize=maximize, nature=nature)
         assert np.abs(sol.values - ref).max() < 1e-6
         for k in (1, 3, 8):
-            sol = solve_reachability(m, goal, constraint=c, steps=k, maximize=maximize, nature=nature)
+            sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", constraint=c, steps=k, nature=nature))
             ref = oracle_values(m, goal, constraint=c, steps=k, maximize=maximize, nature=nature)
             assert np.abs(sol.values - ref).max() < 1e-12
             assert sol.iterations <= k
@@ -295,7 +295,7 @@ def test_until_and_bounded_against_vertex_oracle(maximize, nature):
 def test_policies_attain_the_value(maximize, nature):
     for m in small_models(20, seed=31 + maximize + 2 * (nature == "max"), zero_fraction=0.5):
         goal = m.labels["goal"]
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, tolerance=1e-13)
+        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=1e-13, relative=False))
         assert ((sol.policy >= 0) & (sol.policy < np.diff(m.choice_offsets))).all()
         attained = oracle_values(fix_policy(m, sol.policy), goal, maximize=maximize, nature=nature)
         assert np.abs(attained - sol.values).max() < 1e-6, (m.to_dict(), sol.policy, sol.values, attained)
@@ -314,7 +314,7 @@ def test_end_components_with_many_ties():
     m = IMDP.from_dict(d, labels={"goal": [n]})
     goal = m.labels["goal"]
     for nature, expected in (("min", 0.4), ("max", 0.6)):
-        sol = solve_reachability(m, goal, nature=nature)
+        sol = solve(Problem.reach(m, goal, nature=nature))
         ring = sol.values[:n]
         # nature min can stall every move along the ring ('next' may put all mass on the state itself):
         # only the exit states get 0.4; nature max moves along, so the whole ring gets 0.6
@@ -339,7 +339,7 @@ def test_numpy_and_compiled_paths_agree(monkeypatch):
             goal = m.labels["goal"]
             for maximize, nature in COMBOS:
                 for steps in (None, 7):
-                    s = solve_reachability(m, goal, maximize=maximize, nature=nature, steps=steps, tolerance=1e-12)
+                    s = solve(Problem.reach(m, goal, controller="max" if maximize else "min", steps=steps, nature=nature), IVI(precision=1e-12, relative=False))
                     out.append((s.values, s.policy))
                     if steps is None and m.num_states < 20:
                         attained = oracle_values(fix_policy(m, s.policy), goal, maximize=maximize, nature=nature)
@@ -368,18 +368,18 @@ def test_bad_arguments():
     m = issue_example()
     goal = m.labels["goal"]
     with pytest.raises(ValueError, match="nature"):
-        solve_reachability(m, goal, nature="robust")
+        solve(Problem.reach(m, goal, nature="robust"))
     with pytest.raises(ValueError, match="target"):
-        solve_reachability(m, np.array([0, 1, 0]))
+        solve(Problem.reach(m, np.array([0, 1, 0])))
     with pytest.raises(ValueError, match="constraint"):
-        solve_reachability(m, goal, constraint=np.ones(2, dtype=bool))
+        solve(Problem.reach(m, goal, constraint=np.ones(2, dtype=bool)))
     with pytest.raises(ValueError, match="steps"):
-        solve_reachability(m, goal, steps=-1)
+        solve(Problem.reach(m, goal, steps=-1))
 
 
 def test_max_iterations_reports_not_converged():
     m = random_imdp(50, choices=2, successors=3, exits=0.05, seed=2)
-    sol = solve_reachability(m, m.labels["goal"], max_iterations=2)
+    sol = solve(Problem.reach(m, m.labels["goal"]), IVI(max_iterations=2))
     assert not sol.converged and sol.iterations == 2
 
 
@@ -391,7 +391,7 @@ def test_certified_error_bound(maximize, nature):
         goal = m.labels["goal"]
         exact = long_double_values(m, goal, maximize=maximize, nature=nature)
         for precision, relative in ((1e-4, False), (1e-6, False), (1e-3, True), (1e-6, True)):
-            sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=precision, relative=relative)
+            sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=precision, relative=relative))
             assert sol.converged and (sol.precision, sol.relative) == (precision, relative)
             assert np.all(sol.below <= exact + 1e-13) and np.all(exact <= sol.above + 1e-13)
             err = np.abs(sol.values - exact)
@@ -402,21 +402,19 @@ def test_certified_error_bound(maximize, nature):
             assert np.all(err <= allowed + 1e-13)
     for m in small_models(10, seed=51):
         goal = m.labels["goal"]
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, precision=1e-8, relative=False)
+        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=1e-8, relative=False))
         ref = oracle_values(m, goal, maximize=maximize, nature=nature)
         assert sol.error_bound <= 1e-8
         assert np.all(np.abs(ref - sol.values) <= sol.error_bound + 1e-9)
 
 
-def test_old_keywords_are_absolute_precisions():
-    """``tolerance`` and ``max_error`` (the older keywords) now ask for a certified absolute error."""
+def test_absolute_precision_is_a_certified_absolute_error():
     m = random_imdp(2000, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=0)
     goal = m.labels["goal"]
-    exact = solve_reachability(m, goal, precision=1e-14, relative=False).values
-    for keywords in ({"tolerance": 1e-6}, {"max_error": 1e-6}):
-        sol = solve_reachability(m, goal, **keywords)
-        assert sol.converged and not sol.relative and sol.precision == 1e-6
-        assert np.abs(exact - sol.values).max() <= 1e-6
+    exact = solve(Problem.reach(m, goal), IVI(precision=1e-14, relative=False)).values
+    sol = solve(Problem.reach(m, goal), IVI(precision=1e-6, relative=False))
+    assert sol.converged and not sol.relative and sol.precision == 1e-6
+    assert np.abs(exact - sol.values).max() <= 1e-6
 
 
 def test_laws_on_random_models_with_zero_lower_bounds():
@@ -424,7 +422,7 @@ def test_laws_on_random_models_with_zero_lower_bounds():
     for seed in range(6):
         m = random_imdp(150, choices=3, successors=3, zero_fraction=0.3, exits=0.2 * (seed % 2), seed=seed)
         goal = m.labels["goal"]
-        sols = {(mx, nat): solve_reachability(m, goal, maximize=mx, nature=nat, tolerance=1e-12)
+        sols = {(mx, nat): solve(Problem.reach(m, goal, controller="max" if mx else "min", nature=nat), IVI(precision=1e-12, relative=False))
                 for mx, nat in COMBOS}
         for mx in (True, False):
             low, high = sols[mx, "min"].values, sols[mx, "max"].values
@@ -433,7 +431,7 @@ def test_laws_on_random_models_with_zero_lower_bounds():
             assert np.all(sols[False, nat].values <= sols[True, nat].values + 1e-12)
             previous = goal.astype(float)
             for k in (1, 2, 5, 20):
-                bounded = solve_reachability(m, goal, steps=k, nature=nat).values
+                bounded = solve(Problem.reach(m, goal, steps=k, nature=nat)).values
                 assert np.all(previous <= bounded + 1e-12)
                 assert np.all(bounded <= sols[True, nat].values + 1e-9)
                 previous = bounded
@@ -448,7 +446,7 @@ def test_tiny_branches_are_not_rounded_away(nature):
     model = IMDP.from_dict(
         {0: {"a": {0: 1.0 - g - f, 1: g, 2: f}}, 1: {"stay": {1: 1.0}}, 2: {"stay": {2: 1.0}}}, labels={"goal": [1]}
     )
-    sol = solve_reachability(model, model.labels["goal"], nature=nature, precision=1e-4)
+    sol = solve(Problem.reach(model, model.labels["goal"], nature=nature), IVI(precision=1e-4))
     assert sol.values[0] > 0.0
     assert sol.values[0] == pytest.approx(g / (g + f), rel=1e-3)
 
@@ -463,7 +461,7 @@ def test_policy_separates_values_far_below_the_tolerance(order):
         labels={"goal": [1]},
     )
     for nature in ("min", "max"):
-        sol = solve_reachability(model, model.labels["goal"], nature=nature)
+        sol = solve(Problem.reach(model, model.labels["goal"], nature=nature))
         assert model.choice_names(0)[sol.policy[0]] == "better"
         assert sol.values[0] == pytest.approx(2e-50, rel=1e-9)
 
@@ -477,7 +475,7 @@ def test_below_only_is_a_sound_lower_bound(maximize, nature):
         m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
         goal = m.labels["goal"]
         exact = long_double_values(m, goal, maximize=maximize, nature=nature)
-        sol = solve_reachability(m, goal, maximize=maximize, nature=nature, certify="below")
+        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(certify="below"))
         assert sol.converged and np.array_equal(sol.values, sol.below)
         assert np.all(sol.values <= exact + 1e-15)
         assert np.all(exact - sol.values <= 1e-6 * exact + 1e-15)  # far inside: the threshold is 1e-10
@@ -502,15 +500,15 @@ def test_below_only_certificates(monkeypatch):
         labels={"goal": [4]},
     )
     exact = 1e-16  # 0.5 * 2e-16
-    low = solve_reachability(model, model.labels["goal"], certify="below")
+    low = solve(Problem.reach(model, model.labels["goal"]), IVI(certify="below"))
     assert low.converged and low.values[2] == 0.5 and low.values[0] < exact * 0.1
     assert low.above[0] >= exact * (1 - 1e-12) and low.error_at(0) >= exact - low.values[0]
     assert low.error_bound < 1e-12
     monkeypatch.setattr(_certify, "PAIR_MAX_TRANSITIONS", 0)
-    bare = solve_reachability(model, model.labels["goal"], certify="below")
+    bare = solve(Problem.reach(model, model.labels["goal"]), IVI(certify="below"))
     assert np.array_equal(bare.values, low.values)
     assert bare.error_bound == np.inf and bare.error_at(0) == np.inf and bare.above[0] == 1.0
-    both = solve_reachability(model, model.labels["goal"])
+    both = solve(Problem.reach(model, model.labels["goal"]))
     assert both.converged and abs(both.values[0] - exact) <= 1e-6 * exact * (1 + 1e-9)
     assert low.values[0] <= both.below[0]
 
@@ -525,7 +523,7 @@ def test_pair_certificate_on_a_slowly_mixing_chain():
         labels={"goal": [1]},
     )
     for nature, exact in (("min", 1 / 3), ("max", 2 / 3)):
-        sol = solve_reachability(model, model.labels["goal"], nature=nature, precision=1e-9)
+        sol = solve(Problem.reach(model, model.labels["goal"], nature=nature), IVI(precision=1e-9))
         assert sol.converged and sol.iterations <= 300
         assert sol.below[0] <= exact <= sol.above[0] and sol.error_bound <= 1e-11
         assert abs(sol.values[0] - exact) <= 1e-9 * exact
@@ -534,20 +532,20 @@ def test_pair_certificate_on_a_slowly_mixing_chain():
 def test_certify_is_checked():
     m = issue_example()
     with pytest.raises(ValueError, match="certify"):
-        solve_reachability(m, m.labels["goal"], certify="above")
+        solve(Problem.reach(m, m.labels["goal"]), IVI(certify="above"))
 
 
 def test_optimistic_try_reports_the_lower_end_and_its_width():
     """Where the optimistic try certifies the bracket, the value is its lower end and ``error_bound`` the
     widest bracket, within the precision; hand-worked: 0.3 exactly (one Bellman step decides it)."""
     m = issue_example()
-    sol = solve_reachability(m, m.labels["goal"], maximize=True, nature="min")
+    sol = solve(Problem.reach(m, m.labels["goal"], nature="min"))
     assert sol.values[0] == 0.3 and sol.below[0] == 0.3
     assert 0.0 < sol.above[0] - 0.3 <= 1e-6 * 0.3 and sol.error_at(0) == sol.above[0] - 0.3
     tried = 0
     for seed in range(3):
         m = random_imdp(300, choices=3, successors=2, exits=0.2, seed=seed)
-        sol = solve_reachability(m, m.labels["goal"])
+        sol = solve(Problem.reach(m, m.labels["goal"]))
         assert sol.converged
         if not np.array_equal(sol.values, sol.below):  # interval iteration: the midpoint
             assert np.all(sol.values - sol.below == pytest.approx(sol.above - sol.values, rel=1e-9, abs=1e-15))
@@ -567,19 +565,19 @@ def test_bounded_stops_at_a_fixed_point_of_the_sweeps(kernels):
     m = issue_example()
     goal = m.labels["goal"]
     # nature maximising: a then gives the goal 0.6 per step, 1 - 0.4^k, which reaches 1.0 in floating point
-    short = solve_reachability(m, goal, steps=3, nature="max", kernels=kernels)
+    short = solve(Problem.reach(m, goal, steps=3, nature="max"), IVI(kernels=kernels))
     assert short.iterations == 3 and short.values[0] == pytest.approx(1 - 0.4**3, abs=1e-15)
-    long = solve_reachability(m, goal, steps=10**6, nature="max", kernels=kernels)
+    long = solve(Problem.reach(m, goal, steps=10**6, nature="max"), IVI(kernels=kernels))
     assert long.iterations < 100 and long.values[0] == 1.0
-    again = solve_reachability(m, goal, steps=long.iterations - 1, nature="max", kernels=kernels)
+    again = solve(Problem.reach(m, goal, steps=long.iterations - 1, nature="max"), IVI(kernels=kernels))
     assert np.array_equal(long.values, again.values)  # the last sweep changed nothing
     assert np.array_equal(long.values, oracle_values(m, goal, steps=200, nature="max"))
     big = random_imdp(40, choices=2, successors=3, exits=0.3, seed=4)
     goal = big.labels["goal"]
-    sol = solve_reachability(big, goal, steps=5000, kernels=kernels)
+    sol = solve(Problem.reach(big, goal, steps=5000), IVI(kernels=kernels))
     assert 20 < sol.iterations < 5000
     assert np.allclose(sol.values, oracle_values(big, goal, steps=sol.iterations), rtol=1e-12, atol=1e-15)
-    early = solve_reachability(big, goal, steps=20, kernels=kernels)
+    early = solve(Problem.reach(big, goal, steps=20), IVI(kernels=kernels))
     assert early.iterations == 20
     assert np.allclose(early.values, oracle_values(big, goal, steps=20), rtol=1e-12, atol=1e-15)
 
@@ -600,7 +598,7 @@ def test_bounded_solve_equals_full_sweeps(nature):
     positive = graph.positive(goal, ~goal, maximize=True, nature_max=nature == "max")
     F = np.flatnonzero(positive & ~goal)
     for steps in (1, 7, 60, 400):
-        sol = solve_reachability(m, goal, steps=steps, nature=nature, kernels="numba")
+        sol = solve(Problem.reach(m, goal, steps=steps, nature=nature), IVI(kernels="numba"))
         bell = _restrict(m, graph, F, nature_max=nature == "max", maximize=True, kernels=kern)
         v, out, q = goal.astype(float), np.empty(len(F)), np.zeros(bell.mf)
         for _ in range(steps):

@@ -9,7 +9,7 @@ from bmdp_mc.abstraction import build
 from bmdp_mc.errors import BmdpError, PropertyError
 from bmdp_mc.planning import (PolicyFileError, abstraction_digest, evaluate_policy, load_policy,
                               plan, restrict)
-from bmdp_mc.solvers.ivi import solve_reachability
+from bmdp_mc.solvers import IVI, Problem, solve
 
 CORRIDOR = "models/workspaces/corridor.json"
 ENCLOSED = "models/workspaces/enclosed.json"
@@ -70,14 +70,13 @@ def test_range_ends_are_sound_bounds_with_their_errors(corridor_plan):
     m, s0 = p.product.imdp, p.product.initial
     lower = p.product.accepting
     upper = lower | (p.product.model_state == p.abstraction.unresolved)
-    pess = solve_reachability(m, lower, nature="min", precision=1e-9)
-    opt = solve_reachability(m, upper, nature="max", precision=1e-9)
+    pess = solve(Problem.reach(m, lower, nature="min"), IVI(precision=1e-9))
+    opt = solve(Problem.reach(m, upper, nature="max"), IVI(precision=1e-9))
     assert pess.converged and opt.converged
     assert np.all(p.hybrid.policy("pessimistic").lower <= pess.above)
     assert np.all(p.hybrid.policy("optimistic").upper >= opt.below)
     r = p.hybrid.policy("pessimistic")
-    fixed = solve_reachability(restrict(m, np.where(r.choice >= 0, r.choice, 0)), upper, nature="max",
-                               precision=1e-9)
+    fixed = solve(Problem.reach(restrict(m, np.where(r.choice >= 0, r.choice, 0)), upper, nature="max"), IVI(precision=1e-9))
     assert fixed.converged and np.all(r.upper >= fixed.below)
     assert p.pessimistic["lower"] > 0.5 and p.pessimistic["lower"] >= pess.below[s0] * (1 - 1e-6)
     # a lower end's certified width reaches the value (the pessimistic one's: within the precision here)
@@ -103,7 +102,7 @@ def test_unsatisfiable_spec_has_value_zero(enclosed):
     p = plan(enclosed, "F vault")
     assert p.pessimistic["lower"] == 0.0 and p.optimistic["lower"] == 0.0
     unresolved = p.product.model_state == enclosed.unresolved
-    reach = solve_reachability(p.product.imdp, unresolved, nature="max").values[p.product.initial]
+    reach = solve(Problem.reach(p.product.imdp, unresolved, nature="max")).values[p.product.initial]
     assert p.optimistic["upper"] == pytest.approx(reach, rel=1e-6, abs=1e-9)
     q = plan(enclosed, "F dock")  # the same abstraction, a reachable region
     assert q.pessimistic["lower"] > 0.5

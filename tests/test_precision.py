@@ -6,6 +6,7 @@ Oracles: exact rational answers (``fractions``) on small chains, hand-worked int
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from fractions import Fraction
 from pathlib import Path
@@ -17,7 +18,7 @@ import bmdp_mc
 from bmdp_mc import IMDP
 from bmdp_mc.checking import check_model
 from bmdp_mc.cli import main
-from bmdp_mc.solvers import solve_reachability
+from bmdp_mc.solvers import IVI, Problem, solve
 from bmdp_mc.solvers._random import random_imdp
 
 COMBOS = [(True, "min"), (True, "max"), (False, "min"), (False, "max")]
@@ -68,13 +69,13 @@ def test_failure_chain_is_right_to_the_relative_precision(n):
     f = Fraction(1, 10**9)
     model = failure_chain(n, f)
     exact = 1 - (1 - f) ** n
-    sol = solve_reachability(model, model.labels["fail"])
+    sol = solve(Problem.reach(model, model.labels["fail"]))
     assert sol.converged and sol.relative and sol.precision == 1e-6
     assert abs(Fraction(float(sol.values[0])) - exact) <= Fraction(1, 10**6) * exact
     rounding = Fraction(1, 10**12) * exact  # the model's 1e-9 is a float, not the rational
     assert sol.below[0] <= exact + rounding and exact - rounding <= sol.above[0]
     # an absolute precision of 1e-10 says nothing about a value of 1e-9 * n: it is reported as asked
-    loose = solve_reachability(model, model.labels["fail"], precision=1e-2, relative=False)
+    loose = solve(Problem.reach(model, model.labels["fail"]), IVI(precision=1e-2, relative=False))
     assert loose.error_bound <= 1e-2
 
 
@@ -83,7 +84,7 @@ def test_interval_failure_chain_both_resolutions():
     model = failure_chain(n, f, f_hi)
     for nature, p in (("min", f), ("max", f_hi)):
         exact = 1 - (1 - p) ** n
-        sol = solve_reachability(model, model.labels["fail"], nature=nature, precision=1e-9)
+        sol = solve(Problem.reach(model, model.labels["fail"], nature=nature), IVI(precision=1e-9))
         assert abs(Fraction(float(sol.values[0])) - exact) <= Fraction(1, 10**9) * exact
 
 
@@ -127,7 +128,7 @@ def test_value_zero_is_exact_and_tiny_values_relative():
         labels={"goal": [1]},
     )
     for nature in ("min", "max"):
-        sol = solve_reachability(model, model.labels["goal"], nature=nature)
+        sol = solve(Problem.reach(model, model.labels["goal"], nature=nature))
         assert sol.values[3] == 0.0 and sol.values[2] == 0.0
         assert sol.values[0] == pytest.approx(p, rel=1e-6)
 
@@ -202,15 +203,15 @@ def test_old_small_value_disagreement_is_flagged(monkeypatch):
     from bmdp_mc.solvers import storm
 
     model, _, _ = brp_like(chunks=4, retries=2, loss=Fraction(1, 1000))
-    real = storm.storm_interval
+    real = storm.solve_natures
 
     def shrunk(*args, **kwargs):
-        (low, lp), (high, hp) = real(*args, **kwargs)
-        return (np.where(low < 0.5, low * 0.02, low), lp), (np.where(high < 0.5, high * 0.02, high), hp)
+        return tuple(dataclasses.replace(s, values=np.where(s.values < 0.5, s.values * 0.02, s.values))
+                     for s in real(*args, **kwargs))
 
     result = check_model(model, 'P=? [F "error"]', engine="both")
     assert result.agrees and result.max_rel_diff <= 2e-6
-    monkeypatch.setattr(storm, "storm_interval", shrunk)
+    monkeypatch.setattr(storm, "solve_natures", shrunk)
     result = check_model(model, 'P=? [F "error"]', engine="both")
     assert abs(result.storm_lower - result.lower) < 1e-8 and result.agrees is False
 
@@ -225,17 +226,17 @@ def test_old_small_value_disagreement_exits_1(tmp_path, monkeypatch, capsys):
     model, _, _ = brp_like(chunks=4, retries=2, loss=Fraction(1, 1000))
     path = tmp_path / "brp.drn"
     write_drn(model, path)
-    real = storm.storm_interval
+    real = storm.solve_natures
     assert main(["check", str(path), 'P=? [F "error"]', "--engine", "both", "--json"]) == 0
     agreed = json.loads(capsys.readouterr().out)
     assert agreed["agrees"] is True and agreed["error_bound"] <= 1e-6 * agreed["lower"]
 
     def old(*args, **kwargs):  # Storm's answer scaled as 3.9997e-12 / 2.5596e-10 (the old native error)
-        (low, lp), (high, hp) = real(*args, **kwargs)
         ratio = 3.9997e-12 / 2.5596e-10
-        return (np.where(low < 0.5, low * ratio, low), lp), (np.where(high < 0.5, high * ratio, high), hp)
+        return tuple(dataclasses.replace(s, values=np.where(s.values < 0.5, s.values * ratio, s.values))
+                     for s in real(*args, **kwargs))
 
-    monkeypatch.setattr(storm, "storm_interval", old)
+    monkeypatch.setattr(storm, "solve_natures", old)
     assert main(["check", str(path), 'P=? [F "error"]', "--engine", "both"]) == 1
     out = capsys.readouterr().out
     assert "DISAGREE" in out and "tolerance 2e-06 relative" in out

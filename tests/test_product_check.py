@@ -9,7 +9,7 @@ import pytest
 from bmdp_mc.imdp import IMDP
 from bmdp_mc.checking import check_model
 from bmdp_mc.product import build_product, product_for_formula
-from bmdp_mc.solvers.ivi import solve_interval, solve_reachability
+from bmdp_mc.solvers import FALLBACK_STEPS, Problem, Storm, compare, solve, solve_natures
 
 from test_product import FIG2, FIG2_TEXT, Z0, Z_FAIL, random_formula, random_imdp
 
@@ -71,7 +71,7 @@ def storm_ltl(model: IMDP, formula: str, *, maximize: bool) -> float:
 
 
 def native_value(product, *, maximize: bool) -> float:
-    sol = solve_reachability(product.imdp, product.accepting, maximize=maximize)
+    sol = solve(Problem.reach(product.imdp, product.accepting, controller="max" if maximize else "min"))
     return float(sol.values[product.initial])
 
 
@@ -107,26 +107,24 @@ def test_random_formulas_on_point_mdps_equal_storm_ltl():
 @pytest.mark.parametrize("seed", range(15))
 @pytest.mark.parametrize("maximize", [True, False])
 def test_interval_product_equals_storm_on_product(seed, maximize):
-    from bmdp_mc.solvers.storm import storm_interval
-
     rng = np.random.default_rng(100 + seed)
     model = random_imdp(rng, 12, density=0.25, sinks=0.15)
     product = build_product(model, FIG2) if seed % 2 else product_for_formula(model, f"F ({random_formula(rng)})")
-    low, high = solve_interval(product.imdp, product.accepting, maximize=maximize)
-    (storm_low, _), (storm_high, _) = storm_interval(product.imdp, product.accepting, maximize=maximize)
+    problem = Problem.reach(product.imdp, product.accepting, controller="max" if maximize else "min")
+    low, high = solve_natures(problem)
+    storm_low, storm_high = (s.values for s in solve_natures(problem, Storm()))
     assert np.max(np.abs(low.values - storm_low)) <= 1e-6
     assert np.max(np.abs(high.values - storm_high)) <= 1e-6
     assert np.all(low.values <= high.values + 1e-12)
 
 
 def test_interval_products_with_zero_lower_bounds_cross_check():
-    from bmdp_mc.solvers.storm import FALLBACK_STEPS, cross_check
 
     bounded = 0
     for seed in range(10):
         model = random_imdp(np.random.default_rng(200 + seed), 12, density=0.25, sinks=0.15, zero_lower=True)
         product = build_product(model, FIG2)
-        compared = cross_check(product.imdp, product.accepting, maximize=True)
+        compared = compare(Problem.reach(product.imdp, product.accepting))
         preserving = product.imdp.is_graph_preserving
         assert compared.comparison == ("unbounded" if preserving else f"bounded k={FALLBACK_STEPS}")
         assert compared.max_abs_diff <= 1e-6, seed
@@ -151,13 +149,13 @@ def fig2_model(fast_p3=True, slow=(0.8, 0.95)):
 
 def test_fig2_visiting_p3_first_fails():
     product = build_product(fig2_model(), FIG2)
-    low, high = solve_interval(product.imdp, product.accepting, maximize=True)
+    low, high = solve_natures(Problem.reach(product.imdp, product.accepting))
     assert low.values[product.initial] == pytest.approx(0.8, abs=1e-9)
     assert high.values[product.initial] == pytest.approx(0.95, abs=1e-9)
     assert product.policy_table(low.policy)[0, Z0] == "slow"
     fast = product.index(1, Z_FAIL)  # p3 seen before p1|p2: the task has failed
     assert fast >= 0 and product.absorbing[fast] and not product.accepting[fast]
-    pmin = solve_reachability(product.imdp, product.accepting, maximize=False)
+    pmin = solve(Problem.reach(product.imdp, product.accepting, controller="min"))
     assert pmin.values[product.initial] == 0.0
     assert product.policy_table(pmin.policy)[0, Z0] == "fast"
 

@@ -17,7 +17,7 @@ from bmdp_mc.abstraction.validate import validate
 from bmdp_mc.cli import main
 from bmdp_mc.planning import plan
 from bmdp_mc.simulation import simulate
-from bmdp_mc.solvers.ivi import solve_reachability
+from bmdp_mc.solvers import Problem, solve
 from chain_oracle import chain_point_mdp
 
 SPEC = "F goal"
@@ -54,7 +54,7 @@ def test_every_range_holds_the_chain_value_and_closes_toward_it(coarse, rounds):
     values = []
     for a in (coarse, rounds[-1][0]):
         model = chain_point_mdp(a)
-        values.append(solve_reachability(model, model.labels["goal"], nature="min").values[model.initial])
+        values.append(solve(Problem.reach(model, model.labels["goal"], nature="min")).values[model.initial])
     value = values[0]
     assert values[1] == pytest.approx(value, rel=1e-9)
     for _, _, row in rounds:

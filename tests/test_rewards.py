@@ -12,8 +12,8 @@ import bmdp_mc
 from bmdp_mc.errors import PropertyError
 from bmdp_mc.imdp import IMDP, Rewards
 from bmdp_mc.solvers._random import random_imdp
-from bmdp_mc.solvers.rewards import solve_cumulative, solve_reward, solve_reward_interval
-from bmdp_mc.solvers.storm import absorbing_targets, cross_check_reward, storm_reward_interval
+from bmdp_mc.solvers import Problem, Storm, compare, solve, solve_natures
+from bmdp_mc.solvers.storm import absorbing_targets
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "models" / "examples"
 ROBOT = EXAMPLES / "interval_robot.prism"
@@ -81,13 +81,13 @@ def test_zero_reward_loop_is_not_a_way_out():
     """Value iteration from below would stay at 0 on a's zero-reward self-loop; the value is 1 (via b)."""
     model = IMDP.from_dict({0: {"a": {0: 1.0}, "b": {1: 1.0}}, 1: {"x": {2: 1.0}}, 2: {"y": {2: 1.0}}}, labels={"goal": [2]})
     rewards = Rewards(state=np.array([0.0, 1.0, 0.0]))
-    low, high = solve_reward_interval(model, rewards, model.labels["goal"], maximize=False)
+    low, high = solve_natures(Problem.reward(model, rewards, model.labels["goal"], controller="min"))
     assert low.values.tolist() == high.values.tolist() == [1.0, 1.0, 0.0]
     assert low.policy[0] == high.policy[0] == 1  # b: the looping a attains the same Bellman value
     assert _follow(model, low.policy, 0, model.labels["goal"])
     # nature's own zero-reward loop: s0 -> {[0,1]: s0, [0,1]: s1}; minimising, nature must leave
     model = IMDP.from_dict({0: {"a": {0: (0.0, 1.0), 1: (0.0, 1.0)}}, 1: {"x": {2: 1.0}}, 2: {"y": {2: 1.0}}}, labels={"goal": [2]})
-    low, high = solve_reward_interval(model, rewards, model.labels["goal"], maximize=False)
+    low, high = solve_natures(Problem.reward(model, rewards, model.labels["goal"], controller="min"))
     assert low.values.tolist() == [1.0, 1.0, 0.0]
     assert high.values.tolist() == [np.inf, 1.0, 0.0]
 
@@ -96,11 +96,11 @@ def test_cumulative_rewards_by_hand():
     model = IMDP.from_dict({0: {"a": {0: (0.2, 0.6), 1: (0.4, 0.8)}}, 1: {"x": {1: 1.0}}})
     rewards = Rewards(state=np.array([1.0, 0.0]), action=np.array([0.5, 2.0]))
     # v_k(0) = 1.5 + p v_{k-1}(0) + (1-p) 2 (k-1): nature min/max picks p
-    low = solve_cumulative(model, rewards, 2, nature="min").values[0]
-    high = solve_cumulative(model, rewards, 2, nature="max").values[0]
+    low = solve(Problem.cumulative(model, rewards, 2, nature="min")).values[0]
+    high = solve(Problem.cumulative(model, rewards, 2, nature="max")).values[0]
     assert low == pytest.approx(1.5 + min(0.2 * 1.5 + 0.8 * 2, 0.6 * 1.5 + 0.4 * 2))
     assert high == pytest.approx(1.5 + max(0.2 * 1.5 + 0.8 * 2, 0.6 * 1.5 + 0.4 * 2))
-    assert solve_cumulative(model, rewards, 0).values.tolist() == [0.0, 0.0]
+    assert solve(Problem.cumulative(model, rewards, 0)).values.tolist() == [0.0, 0.0]
 
 
 def test_reward_errors():
@@ -121,9 +121,9 @@ def test_random_graph_preserving_rewards_match_storm(seed, maximize):
     model = random_imdp(40, choices=3, successors=3, goal_fraction=0.1, trap_fraction=0.05 * (seed % 3), seed=seed)
     rewards = _random_rewards(model, rng)
     target = model.labels["goal"]
-    low, high = solve_reward_interval(model, rewards, target, maximize=maximize)
+    low, high = solve_natures(Problem.reward(model, rewards, target, controller="max" if maximize else "min"))
     assert np.all(low.values <= high.values + 1e-9)
-    compared = cross_check_reward(model, rewards, target, maximize=maximize, native=(low.values, high.values))
+    compared = compare(Problem.reward(model, rewards, target, controller="max" if maximize else "min"), given=(low.values, high.values))
     assert compared.max_abs_diff <= 1e-6, compared.comparison
     if maximize or compared.comparison == "unbounded":
         assert compared.comparison == "unbounded"
@@ -140,10 +140,10 @@ def test_random_models_exercise_infinite_values_and_storm_unbounded():
         model = random_imdp(40, choices=3, successors=3, goal_fraction=0.1, trap_fraction=0.05 * (seed % 3), seed=seed)
         rewards = _random_rewards(model, rng)
         for maximize in (True, False):
-            low, high = solve_reward_interval(model, rewards, model.labels["goal"], maximize=maximize)
+            low, high = solve_natures(Problem.reward(model, rewards, model.labels["goal"], controller="max" if maximize else "min"))
             kinds |= {(maximize, "inf", bool(np.isinf(v.values).any())) for v in (low, high)}
             kinds |= {(maximize, "finite", bool(np.isfinite(v.values[~model.labels["goal"]]).any())) for v in (low, high)}
-            unbounded += cross_check_reward(model, rewards, model.labels["goal"], maximize=maximize).comparison == "unbounded"
+            unbounded += compare(Problem.reward(model, rewards, model.labels["goal"], controller="max" if maximize else "min")).comparison == "unbounded"
     for maximize in (True, False):
         assert (maximize, "inf", True) in kinds and (maximize, "finite", True) in kinds
     assert unbounded >= 10
@@ -155,8 +155,9 @@ def test_random_cumulative_rewards_match_storm(seed):
     model = random_imdp(30, choices=3, successors=3, zero_fraction=0.3, seed=100 + seed)
     rewards = _random_rewards(model, rng)
     for maximize in (True, False):
-        low, high = solve_reward_interval(model, rewards, None, steps=7, maximize=maximize)
-        (s_low, _), (s_high, _) = storm_reward_interval(model, rewards, None, steps=7, maximize=maximize, with_policy=False)
+        problem = Problem.cumulative(model, rewards, 7, controller="max" if maximize else "min")
+        low, high = solve_natures(problem)
+        s_low, s_high = (s.values for s in solve_natures(problem, Storm(policy=False)))
         assert np.max(np.abs(low.values - s_low)) <= 1e-9 and np.max(np.abs(high.values - s_high)) <= 1e-9
 
 
@@ -264,8 +265,8 @@ def test_zero_lower_bound_rewards_match_the_vertex_oracle(seed):
     rewards = _random_rewards(model, rng, zero_fraction=0.5)
     target = model.labels["goal"]
     rc = rewards.state[model.choice_state] + rewards.action
-    both_min = solve_reward(model, rewards, target, maximize=False, nature="min")
-    both_max = solve_reward(model, rewards, target, maximize=True, nature="max")
+    both_min = solve(Problem.reward(model, rewards, target, controller="min", nature="min"))
+    both_max = solve(Problem.reward(model, rewards, target, nature="max"))
     expected_min = _oracle(model, rc, target, minimise=True)
     expected_max = _oracle(model, rc, target, minimise=False)
     assert np.array_equal(np.isinf(both_min.values), np.isinf(expected_min))
@@ -276,9 +277,9 @@ def test_zero_lower_bound_rewards_match_the_vertex_oracle(seed):
     assert np.allclose(both_max.values[finite], expected_max[finite], atol=1e-7)
     # the game resolutions lie between the cooperative ones, and agree with Storm on F<=k-style bounds
     for maximize in (True, False):
-        low, high = solve_reward_interval(model, rewards, target, maximize=maximize)
+        low, high = solve_natures(Problem.reward(model, rewards, target, controller="max" if maximize else "min"))
         assert np.all(both_min.values <= low.values + 1e-9) and np.all(high.values <= both_max.values + 1e-9)
-        compared = cross_check_reward(model, rewards, target, maximize=maximize)
+        compared = compare(Problem.reward(model, rewards, target, controller="max" if maximize else "min"))
         assert compared.comparison == "bounded k=100" and compared.max_abs_diff <= 1e-6
 
 
@@ -332,7 +333,7 @@ def test_zero_lower_bound_games_match_strategy_enumeration(seed):
         values[False].append(_oracle(chain, rc[list(strategy)], target, minimise=False))
     expected = {True: np.max(values[True], axis=0), False: np.min(values[False], axis=0)}
     for maximize, nature in ((True, "min"), (False, "max")):
-        got = solve_reward(model, rewards, target, maximize=maximize, nature=nature).values
+        got = solve(Problem.reward(model, rewards, target, controller="max" if maximize else "min", nature=nature)).values
         assert np.array_equal(np.isinf(got), np.isinf(expected[maximize])), (maximize, got, expected[maximize])
         finite = np.isfinite(expected[maximize])
         assert np.allclose(got[finite], expected[maximize][finite], atol=1e-7), (maximize, got, expected[maximize])

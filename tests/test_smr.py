@@ -30,7 +30,7 @@ from bmdp_mc.triangulation import triangulate
 from bmdp_mc.mainjob import Context, run_main_job
 from bmdp_mc.errors import PropertyError
 from bmdp_mc.product import build_product
-from bmdp_mc.solvers.ivi import solve_reachability
+from bmdp_mc.solvers import Problem, solve
 from bmdp_mc.workspace import load_workspace, parse_workspace
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -254,7 +254,7 @@ def test_values_equal_the_built_product(spec):
     R = build_roadmap(CORRIDOR, density=30, samples=10, seed=2)
     plan = plan_smr(R, spec)
     product = build_product(R.mdp, to_dfa(spec))
-    solution = solve_reachability(product.imdp, product.accepting)
+    solution = solve(Problem.reach(product.imdp, product.accepting))
     ms, zs = product.model_state, product.dfa_state
     assert np.allclose(plan.values[ms, zs], solution.values, atol=1e-8, rtol=0)
     assert plan.product_states == product.num_states

@@ -6,14 +6,8 @@ import pytest
 from bmdp_mc import IMDP
 from bmdp_mc.checking import check_model
 from bmdp_mc.io.stormpy_models import from_storm
-from bmdp_mc.solvers.ivi import solve_interval
-from bmdp_mc.solvers.storm import (
-    StormUnsupportedError,
-    cross_check,
-    storm_interval,
-    storm_reachability,
-    to_storm,
-)
+from bmdp_mc.solvers import Problem, Storm, StormUnsupportedError, compare, solve, solve_natures
+from bmdp_mc.solvers.storm import to_storm
 
 pytest.importorskip("stormpy")
 
@@ -92,7 +86,7 @@ def test_zero_lower_bound_random_models_compare_bounded(seed, n, maximize):
     assert result.max_abs_diff <= 1e-6
     # the values reported are the unbounded ones; the bounded ones compared cannot exceed them
     goal, safe = model.labels["goal"], model.labels["safe"]
-    low, high = solve_interval(model, goal, constraint=safe, steps=100, maximize=maximize)
+    low, high = solve_natures(Problem.reach(model, goal, controller="max" if maximize else "min", constraint=safe, steps=100))
     assert result.storm_lower == pytest.approx(low.values[model.initial], abs=1e-6)
     assert np.all(low.values <= result.lower_values + 1e-9) and np.all(high.values <= result.upper_values + 1e-9)
 
@@ -107,14 +101,14 @@ def test_step_bounded_query_compares_its_own_bound():
 def test_single_resolution_matches_both_and_policies_attain_storm_values():
     model = random_model(3)
     goal = model.labels["goal"]
-    (low, low_policy), (high, high_policy) = storm_interval(model, goal, maximize=True)
-    values, policy = storm_reachability(model, goal, maximize=True, nature="max")
-    assert np.array_equal(values, high) and np.array_equal(policy, high_policy)
+    low, high = solve_natures(Problem.reach(model, goal), Storm())
+    alone = solve(Problem.reach(model, goal, nature="max"), Storm())
+    assert np.array_equal(alone.values, high.values) and np.array_equal(alone.policy, high.policy)
     # fixing Storm's pessimistic policy and solving again gives the same values
-    keep = model.choice_offsets[:-1] + low_policy
+    keep = model.choice_offsets[:-1] + low.policy
     fixed = _restrict_to_choices(model, keep)
-    native_fixed, _ = solve_interval(fixed, goal)
-    assert np.allclose(native_fixed.values, low, atol=1e-6)
+    native_fixed, _ = solve_natures(Problem.reach(fixed, goal))
+    assert np.allclose(native_fixed.values, low.values, atol=1e-6)
 
 
 def test_storm_policy_is_none_where_storm_cannot_extract_one():
@@ -123,27 +117,27 @@ def test_storm_policy_is_none_where_storm_cannot_extract_one():
         {0: {"loop": {0: 1.0}, "go": {0: (0.4, 0.5), 1: (0.5, 0.6), 2: (0.1, 0.2)}}, 1: {"s": {1: 1.0}}, 2: {"s": {2: 1.0}}},
         labels={"goal": [1]},
     )
-    values, policy = storm_reachability(model, model.labels["goal"], nature="min")
-    assert values[0] == pytest.approx(0.5 / 0.6, abs=1e-9) and policy is None  # worst: goal 0.5, lose 0.1, stay 0.4
-    values, policy = storm_reachability(model, model.labels["goal"], maximize=False)
-    assert values[0] == 0.0 and policy[0] == 0  # Pmin loops forever
+    sol = solve(Problem.reach(model, model.labels["goal"], nature="min"), Storm())
+    assert sol.values[0] == pytest.approx(0.5 / 0.6, abs=1e-9) and sol.policy is None  # goal 0.5, lose 0.1, stay 0.4
+    sol = solve(Problem.reach(model, model.labels["goal"], controller="min"), Storm())
+    assert sol.values[0] == 0.0 and sol.policy[0] == 0  # Pmin loops forever
 
 
 def test_unbounded_without_graph_preservation_is_refused_not_clamped():
     model = random_model(5, zeros=0.4)
     with pytest.raises(StormUnsupportedError, match=r"\d+ transitions have lower bound 0 < upper bound"):
-        storm_reachability(model, model.labels["goal"])
-    values, policy = storm_reachability(model, model.labels["goal"], steps=5)
-    assert policy is None and values.shape == (model.num_states,)
+        solve(Problem.reach(model, model.labels["goal"]), Storm())
+    sol = solve(Problem.reach(model, model.labels["goal"], steps=5), Storm())
+    assert sol.policy is None and sol.values.shape == (model.num_states,)
 
 
 def test_cross_check_reuses_given_native_values_only_for_the_query_itself():
     model = random_model(8, zeros=0.4)
     goal = model.labels["goal"]
     fake = (np.full(model.num_states, 2.0), np.full(model.num_states, 2.0))
-    bounded = cross_check(model, goal, native=fake)  # unbounded query, compared at k=100: fake is not used
+    bounded = compare(Problem.reach(model, goal), given=fake)  # unbounded query, compared at k=100: fake is not used
     assert bounded.comparison == "bounded k=100" and bounded.max_abs_diff <= 1e-6
-    unbounded = cross_check(random_model(8), goal, native=fake)  # the query itself: fake is compared
+    unbounded = compare(Problem.reach(random_model(8), goal), given=fake)  # the query itself: fake is compared
     assert unbounded.comparison == "unbounded" and unbounded.max_abs_diff >= 1.0
 
 

@@ -42,7 +42,7 @@ component at a time, the components nearest acceptance first. The block of a com
 roadmap over ``C``: a transition into ``(s', z')`` with ``z'`` outside ``C`` has a known value
 ``V(s', z')`` and becomes two branches, to an absorbing ``win`` with probability ``p V`` and to ``lose``
 with ``p (1 - V)`` (``failure`` goes to ``lose``); the block's maximal probability of ``win``
-(:func:`~bmdp_mc.solvers.ivi.solve_reachability`, exact qualitative analysis and a policy that attains
+(:func:`~bmdp_mc.solvers.solve`, exact qualitative analysis and a policy that attains
 its value) is the product's value on ``C``. Only one block is held at a time (for phiG and phiS every
 component is a single DFA state, so a block is the size of the roadmap). Values and actions are
 computed for every pair ``(s, z)``; the number of pairs reachable from the initial product state is
@@ -82,7 +82,7 @@ from ..mainjob import Context, Row
 from ..planning import letter_valuations
 from ..progress import activity, progress_bar
 from ..simulation import Automaton, Geometry, Outcome, simulate_closed_loop
-from ..solvers.ivi import solve_reachability
+from ..solvers import IVI, Problem, solve
 from ..triangulation import Triangulation, triangulate
 from ..workspace import Workspace, load_workspace
 
@@ -417,8 +417,8 @@ def plan_smr(roadmap: Roadmap, spec: str) -> SmrPlan:
         if accepting[block[0]] or dead[block[0]]:
             continue
         model = _block_model(roadmap, table, letter, block, values)
-        solution = solve_reachability(model, np.arange(model.num_states) == len(block) * n,
-                                      precision=1e-10)  # as accurate as before
+        solution = solve(Problem.reach(model, np.arange(model.num_states) == len(block) * n),
+                         IVI(precision=1e-10))  # as accurate as before
         for i, z in enumerate(block):
             values[:n, z] = solution.values[i * n:(i + 1) * n]
             action[:, z] = solution.policy[i * n:(i + 1) * n]

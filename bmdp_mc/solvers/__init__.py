@@ -1,5 +1,17 @@
-"""bmdp_mc.solvers: interval value iteration (:mod:`.ivi`) and the Storm adapter (:mod:`.storm`)."""
+"""bmdp_mc.solvers: one way to solve a property of an interval MDP.
 
-from .ivi import ReachabilitySolution, solve_interval, solve_reachability
+A :class:`Problem` (built by :meth:`Problem.reach`, :meth:`Problem.next`, :meth:`Problem.reward` or
+:meth:`Problem.cumulative`) says what is solved, a frozen solver configuration how: :class:`IVI`
+(interval value iteration, :mod:`.ivi` and :mod:`.rewards`) or :class:`Storm` (:mod:`.storm`).
+:func:`solve` returns a :class:`Solution`; :func:`solve_natures` both resolutions of nature;
+:func:`compare` the cross-check of the two solvers.
+"""
 
-__all__ = ["ReachabilitySolution", "solve_interval", "solve_reachability"]
+from .compare import FALLBACK_STEPS, CrossCheck, compare
+from .engines import IVI, Solver, Storm, solve, solve_natures
+from .ivi import DEFAULT_PRECISION
+from .problem import Controller, Kind, Nature, Problem, Solution
+from .storm import StormUnsupportedError
+
+__all__ = ["Problem", "Kind", "Controller", "Nature", "Solution", "IVI", "Storm", "Solver", "solve",
+           "solve_natures", "compare", "CrossCheck", "FALLBACK_STEPS", "DEFAULT_PRECISION", "StormUnsupportedError"]

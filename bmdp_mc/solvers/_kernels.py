@@ -51,6 +51,10 @@ def compiled() -> SimpleNamespace:
     return _compiled
 
 
+#: What the solvers' ``kernels`` option accepts.
+KERNELS = ("auto", "numba", "numpy")
+
+
 def select(choice: str, transitions: int) -> SimpleNamespace | None:
     """The kernels for ``choice``: ``"auto"`` by model size (:func:`for_size`), ``"numba"`` the compiled
     ones whenever numba is enabled (worth it for repeated solves once they are loaded), ``"numpy"`` none."""

@@ -72,7 +72,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -83,10 +82,9 @@ from ..imdp import IMDP, SUM_TOLERANCE
 from . import _certify, _kernels
 from ._bellman import Bellman
 from ._graph import Graph, ranges
-from ._kernels import UNDERFLOW
+from .problem import Nature, Problem, Solution
 
-__all__ = ["DEFAULT_PRECISION", "ReachabilitySolution", "resolve_precision", "solve_reachability", "solve_interval",
-           "solve_next"]
+__all__ = ["DEFAULT_PRECISION", "CERTIFY", "reachability", "next_step"]
 
 
 #: Default precision of unbounded values: relative, as Storm's and PRISM's default.
@@ -111,132 +109,28 @@ OPTIMISTIC_MIN_PRECISION = 1e-12
 CERTIFY = ("both", "below", "lower")
 
 
-@dataclass(frozen=True, eq=False)
-class ReachabilitySolution:
-    """Result of :func:`solve_reachability`.
-
-    Attributes
-    ----------
-    values : (n,) probability per state: the midpoint of the certified bracket ``[below, above]`` when interval
-        iteration certified it; its lower end, the value iteration from below, when the optimistic try did
-        (its upper end is the lower one raised on purpose), when not ``converged``, and with
-        ``certify="below"``.
-    policy : (n,) local choice index (``0..k_s-1``) per state: an optimal memoryless policy attaining ``values``
-        (for step-bounded properties: the optimal first decision with all ``steps`` to go).
-    iterations : Bellman iterations performed (sweeps of the lower vector; in interval iteration one iteration
-        updates both ends of the bracket).
-    converged : the bracket met the precision at every state (always True for step-bounded properties).
-        False when ``max_iterations`` ran out, or when both ends reached fixed points of the iteration
-        without meeting (end components the candidates of :func:`_interval_iteration` do not resolve):
-        ``error_bound`` then says how far apart they are.
-    seconds : wall-clock time of the whole solve, precomputation included.
-    error_bound : a proven bound on ``|values - exact value|`` over all states (up to floating-point
-        rounding): half the widest bracket (the widest one where ``values`` is the lower end; ``inf`` when
-        ``certify="below"`` certified no upper end); 0 for step-bounded properties and wherever the
-        qualitative precomputation decides everything.
-    below, above : (n,) the certified bracket: ``below <= exact value <= above`` at every state.
-    precision, relative : the precision asked for: when ``converged``, every state's
-        ``|values - exact| <= precision * exact`` (``relative``; of ``1 - exact`` when solved with
-        ``complement``) or ``<= precision`` (absolute).
-    """
-
-    values: np.ndarray
-    policy: np.ndarray
-    iterations: int
-    converged: bool
-    seconds: float
-    error_bound: float = math.inf
-    below: np.ndarray | None = None
-    above: np.ndarray | None = None
-    precision: float = DEFAULT_PRECISION
-    relative: bool = True
-
-    def error_at(self, state: int) -> float:
-        """The certified bound on ``|values[state] - exact value|``: the larger distance from ``values`` to an
-        end of the bracket there (half the bracket at a midpoint); ``inf`` where no upper end was certified."""
-        if self.below is None or self.above is None:
-            return self.error_bound
-        if self.error_bound == math.inf and self.above[state] > self.below[state]:
-            return math.inf
-        value = float(self.values[state])
-        return max(float(self.above[state]) - value, value - float(self.below[state]))
-
-
-def _mask(model: IMDP, mask, name: str) -> np.ndarray:
-    arr = np.asarray(mask)
-    if arr.dtype != bool or arr.shape != (model.num_states,):
-        raise ValueError(f"{name} must be a bool mask of shape ({model.num_states},), got {arr.dtype} {arr.shape}")
-    return arr
-
-
-def resolve_precision(precision: float | None, relative: bool | None, *, tolerance: float | None = None,
-                      max_error: float | None = None) -> tuple[float, bool]:
-    """(precision, relative) from the keywords of :func:`solve_reachability`: ``precision`` (relative unless
-    ``relative=False``), else ``max_error`` or ``tolerance`` (absolute unless ``relative=True``), else
-    :data:`DEFAULT_PRECISION` relative."""
-    for value, default_relative in ((precision, True), (max_error, False), (tolerance, False)):
-        if value is not None:
-            value = float(value)
-            if not (value > 0 and math.isfinite(value)):
-                raise ValueError(f"precision must be a finite number > 0, got {value!r}")
-            return value, default_relative if relative is None else bool(relative)
-    return DEFAULT_PRECISION, True if relative is None else bool(relative)
-
-
-def solve_reachability(
-    model: IMDP,
-    target: np.ndarray,
-    *,
-    constraint: np.ndarray | None = None,
-    steps: int | None = None,
-    maximize: bool = True,
-    nature: str = "min",
-    tolerance: float | None = None,
-    max_iterations: int = 1_000_000,
-    max_error: float | None = None,
-    kernels: str = "auto",
-    precision: float | None = None,
-    relative: bool | None = None,
-    complement: bool = False,
-    certify: str = "both",
-) -> ReachabilitySolution:
-    """Optimal probability of ``constraint U target`` (``F target`` when ``constraint`` is None).
+def reachability(problem: Problem, *, precision: float, relative: bool, complement: bool, certify: str,
+                 max_iterations: int, kernels: str) -> Solution:
+    """Optimal probability of ``constraint U target`` (``F target`` without constraint, ``U<=steps`` when
+    step-bounded) of a :attr:`~bmdp_mc.solvers.problem.Kind.REACH` problem.
 
     Parameters
     ----------
-    model : the interval MDP.
-    target : (n,) bool mask of the goal states.
-    constraint : (n,) bool mask of the states the path may pass through before the target; None = all.
-    steps : None for unbounded reachability, ``k`` for ``U<=k`` (at most ``k`` steps).
-    maximize : the controller maximises (Pmax) or minimises (Pmin) the probability.
-    nature : ``"min"``: nature resolves the intervals to minimise the probability; ``"max"``: to maximise it.
-        For Pmax, ``"min"`` is Storm's ROBUST and ``"max"`` its COOPERATIVE; for Pmin the other way round.
     precision : certified error of every unbounded value: ``|values - exact| <= precision * exact`` when
-        ``relative`` (the default, with precision :data:`DEFAULT_PRECISION`), else ``<= precision``.
-    relative : relative (default) or absolute precision.
+        ``relative``, else ``<= precision``.
     complement : the precision applies to ``1 - value`` (for ``G``, ``W``, ``R`` by duality).
-    certify : ``"both"`` (default): interval iteration, both ends of the bracket certified to the precision;
+    certify : ``"both"``: interval iteration, both ends of the bracket certified to the precision;
         ``"below"``: value iteration from below only, ``values`` a sound lower bound whose distance to the
         value is certified only when a cheap upper candidate passes (see the module docstring);
         ``"lower"``: the same without trying any candidate (``error_bound`` ``inf``).
-    tolerance, max_error : older spellings of an absolute ``precision`` (used when ``precision`` is not given).
     max_iterations : give up (``converged=False``, the bracket still certified) after this many iterations.
-    kernels : ``"auto"`` (compiled numba kernels for models from :data:`~bmdp_mc.solvers._kernels.THRESHOLD`
-        transitions when numba is installed), ``"numba"`` (compiled whenever numba is installed: for
-        repeated solves in one process, once loaded) or ``"numpy"``.
+    kernels : ``"auto"``, ``"numba"`` or ``"numpy"`` (see :func:`bmdp_mc.solvers._kernels.select`).
     """
     started = time.perf_counter()
-    if nature not in ("min", "max"):
-        raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
-    if steps is not None and (int(steps) != steps or steps < 0):
-        raise ValueError(f"steps must be a non-negative integer or None, got {steps!r}")
-    if certify not in CERTIFY:
-        raise ValueError(f"certify must be one of {', '.join(CERTIFY)}, got {certify!r}")
-    precision, relative = resolve_precision(precision, relative, tolerance=tolerance, max_error=max_error)
+    model, target, steps, maximize = problem.model, problem.target, problem.steps, problem.maximize
     n = model.num_states
-    target = _mask(model, target, "target")
-    constraint = np.ones(n, dtype=bool) if constraint is None else _mask(model, constraint, "constraint")
-    nature_max = nature == "max"
+    constraint = np.ones(n, dtype=bool) if problem.constraint is None else problem.constraint
+    nature_max = problem.nature is Nature.OPTIMISTIC
     kernels = _kernels.select(kernels, model.num_transitions)
     graph = Graph(model, kernels)
     candidates = constraint & ~target
@@ -317,25 +211,23 @@ def solve_reachability(
         bound = float(np.max(above[F] - below[F])) if certified else math.inf
     else:
         bound = 0.5 * float(np.max(above[F] - below[F]))
-    return ReachabilitySolution(
+    return Solution(
         values=v, policy=policy, iterations=iterations, converged=converged, seconds=time.perf_counter() - started,
         error_bound=bound, below=np.clip(below, 0.0, 1.0), above=np.clip(above, 0.0, 1.0),
         precision=precision, relative=relative,
     )
 
 
-def solve_next(model: IMDP, target: np.ndarray, *, maximize: bool = True, nature: str = "min",
-               kernels: str = "auto") -> ReachabilitySolution:
-    """Optimal probability of ``X target``: the next state satisfies ``target`` (one exact Bellman step from
-    the indicator of ``target`` at every state; ``error_bound`` 0)."""
+def next_step(problem: Problem, *, kernels: str) -> Solution:
+    """Optimal probability of ``X target`` of a :attr:`~bmdp_mc.solvers.problem.Kind.NEXT` problem: one exact
+    Bellman step from the indicator of the target at every state (``error_bound`` 0)."""
     started = time.perf_counter()
-    if nature not in ("min", "max"):
-        raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
-    target = _mask(model, target, "target")
+    model, target, maximize = problem.model, problem.target, problem.maximize
     kernels = _kernels.select(kernels, model.num_transitions)
     graph = Graph(model, kernels)
     everything = np.arange(model.num_states)
-    bell = _restrict(model, graph, everything, nature_max=nature == "max", maximize=maximize, kernels=kernels)
+    bell = _restrict(model, graph, everything, nature_max=problem.nature is Nature.OPTIMISTIC, maximize=maximize,
+                     kernels=kernels)
     indicator = target.astype(np.float64)
     bell.sort_all(indicator)
     q = bell.evaluate(indicator)
@@ -344,20 +236,8 @@ def solve_next(model: IMDP, target: np.ndarray, *, maximize: bool = True, nature
     sign = 1.0 if maximize else -1.0
     policy = _argext(sign * q, bell.co, sign * best, rep)
     values = np.clip(best, 0.0, 1.0)
-    return ReachabilitySolution(values=values, policy=policy, iterations=1, converged=True,
-                                seconds=time.perf_counter() - started, error_bound=0.0, below=values, above=values)
-
-
-def solve_interval(model: IMDP, target: np.ndarray, **kwargs) -> tuple[ReachabilitySolution, ReachabilitySolution]:
-    """Both resolutions of the intervals: ``(nature="min", nature="max")`` solutions of :func:`solve_reachability`.
-
-    The first gives the lower value at every state, the second the upper one.
-    """
-    kwargs.pop("nature", None)
-    return (
-        solve_reachability(model, target, nature="min", **kwargs),
-        solve_reachability(model, target, nature="max", **kwargs),
-    )
+    return Solution(values=values, policy=policy, iterations=1, converged=True,
+                    seconds=time.perf_counter() - started, error_bound=0.0, below=values, above=values)
 
 
 # ---------------------------------------------------------------------- internals

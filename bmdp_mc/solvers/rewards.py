@@ -36,39 +36,18 @@ reached or ``k`` steps have passed: the step-bounded counterpart of ``R[F target
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..errors import PropertyError
 from ..imdp import IMDP, Rewards
 from ._bellman import Bellman
 from ._graph import Graph, ranges
+from .problem import Problem, Solution
 
-__all__ = ["RewardSolution", "choice_rewards", "solve_reward", "solve_cumulative", "solve_reward_interval"]
+__all__ = ["choice_rewards", "reward", "cumulative"]
 
 #: Times the upper start vector of the iteration from above is doubled before giving up its certificate.
 _CERTIFY_ATTEMPTS = 60
-
-
-@dataclass(frozen=True, eq=False)
-class RewardSolution:
-    """Result of :func:`solve_reward` / :func:`solve_cumulative`.
-
-    Attributes
-    ----------
-    values : (n,) expected reward per state, ``inf`` where the target is not reached almost surely.
-    policy : (n,) local choice index per state attaining ``values`` (cumulative: the best first choice).
-    iterations : Bellman iterations performed (all phases).
-    converged : the stopping rule was met (always True for cumulative rewards).
-    seconds : wall-clock time of the solve.
-    """
-
-    values: np.ndarray
-    policy: np.ndarray
-    iterations: int
-    converged: bool
-    seconds: float
 
 
 def choice_rewards(model: IMDP, rewards: Rewards) -> np.ndarray:
@@ -124,34 +103,17 @@ def _iterate(bell: Bellman, v: np.ndarray, F: np.ndarray, rc: np.ndarray, *, lim
     return limit, bounded, q
 
 
-def solve_reward(
-    model: IMDP,
-    rewards: Rewards,
-    target: np.ndarray,
-    *,
-    maximize: bool = True,
-    nature: str = "min",
-    tolerance: float = 1e-10,
-    max_iterations: int = 1_000_000,
-) -> RewardSolution:
-    """Optimal expected reward accumulated until ``target`` (``R{..}max=? [F target]`` for ``maximize``).
+def reward(problem: Problem, *, tolerance: float, max_iterations: int) -> Solution:
+    """Optimal expected reward accumulated until the target of a :attr:`~bmdp_mc.solvers.problem.Kind.REWARD`
+    problem (``R{..}max=? [F target]`` for a maximising controller).
 
-    Parameters
-    ----------
-    model : the interval MDP.
-    rewards : the reward structure (state and/or choice rewards, non-negative).
-    target : (n,) bool mask.
-    maximize : the controller maximises (Rmax) or minimises (Rmin) the expected reward.
-    nature : ``"min"`` / ``"max"``: nature resolves the intervals to minimise / maximise the reward
-        (for Rmax, ``"min"`` is Storm's ROBUST; for Rmin, COOPERATIVE).
-    tolerance : stop when no value changes by more than this in one iteration.
-    max_iterations : per phase; ``converged=False`` when reached.
+    ``tolerance``: stop when no value changes by more than this in one iteration; ``max_iterations``: per
+    phase, ``converged=False`` when reached.
     """
     started = time.perf_counter()
-    if nature not in ("min", "max"):
-        raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
+    model, rewards, target, maximize = problem.model, problem.rewards, problem.target, problem.maximize
+    nature = problem.nature.value
     n = model.num_states
-    target = np.asarray(target, dtype=bool)
     rc_all = choice_rewards(model, rewards)
     graph = Graph(model)
     nature_max = nature == "max"
@@ -181,8 +143,8 @@ def solve_reward(
     policy = _policy(model, graph, bell, choices, F, q, v, target, finite, allowed,
                      maximize=maximize, nature_max=p_nature_max, tolerance=tolerance)
     v[~finite] = np.inf
-    return RewardSolution(values=v, policy=policy, iterations=iterations, converged=converged,
-                          seconds=time.perf_counter() - started)
+    return Solution(values=v, policy=policy, iterations=iterations, converged=converged,
+                    seconds=time.perf_counter() - started, precision=tolerance, relative=False)
 
 
 def _upper_start(bell: Bellman, v: np.ndarray, F: np.ndarray, rc: np.ndarray, tolerance: float,
@@ -229,22 +191,13 @@ def _policy(model, graph, bell, choices, F, q, v, target, finite, allowed, *, ma
     return pol - co[:-1]
 
 
-def solve_cumulative(
-    model: IMDP,
-    rewards: Rewards,
-    steps: int,
-    *,
-    maximize: bool = True,
-    nature: str = "min",
-    target: np.ndarray | None = None,
-) -> RewardSolution:
-    """Optimal expected reward of the first ``steps`` steps (``R{..}max=? [C<=steps]``); with ``target``,
-    target states are absorbing with reward 0 (reward until the target or ``steps`` steps)."""
+def cumulative(problem: Problem) -> Solution:
+    """Optimal expected reward of the first ``steps`` steps of a :attr:`~bmdp_mc.solvers.problem.Kind.CUMULATIVE`
+    problem (``R{..}max=? [C<=steps]``); with a target, target states are absorbing with reward 0 (reward
+    until the target or ``steps`` steps)."""
     started = time.perf_counter()
-    if nature not in ("min", "max"):
-        raise ValueError(f"nature must be 'min' or 'max', got {nature!r}")
-    if int(steps) != steps or steps < 0:
-        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    model, rewards, steps, target = problem.model, problem.rewards, problem.steps, problem.target
+    maximize, nature = problem.maximize, problem.nature.value
     n = model.num_states
     rc_all = choice_rewards(model, rewards)
     graph = Graph(model)
@@ -266,16 +219,5 @@ def solve_cumulative(
         first = np.full(len(F), -1, dtype=np.int64)
         first[rep[hit][::-1]] = hit[::-1]
         pol[F] = choices[first]
-    return RewardSolution(values=v, policy=pol - model.choice_offsets[:-1], iterations=int(steps), converged=True,
-                          seconds=time.perf_counter() - started)
-
-
-def solve_reward_interval(model: IMDP, rewards: Rewards, target: np.ndarray | None = None, *,
-                          steps: int | None = None, **kwargs) -> tuple[RewardSolution, RewardSolution]:
-    """Both resolutions (nature ``"min"``, then ``"max"``) of :func:`solve_reward` (``steps=None``) or of
-    :func:`solve_cumulative` (``steps`` given; ``target`` optional)."""
-    kwargs.pop("nature", None)
-    if steps is None:
-        return tuple(solve_reward(model, rewards, target, nature=nat, **kwargs) for nat in ("min", "max"))
-    kwargs = {k: v for k, v in kwargs.items() if k == "maximize"}
-    return tuple(solve_cumulative(model, rewards, steps, nature=nat, target=target, **kwargs) for nat in ("min", "max"))
+    return Solution(values=v, policy=pol - model.choice_offsets[:-1], iterations=int(steps), converged=True,
+                    seconds=time.perf_counter() - started)

@@ -5,16 +5,15 @@ probability is ``ROBUST`` under ``Pmax`` and ``COOPERATIVE`` under ``Pmin``; nat
 ``COOPERATIVE`` under ``Pmax`` and ``ROBUST`` under ``Pmin``.
 
 Storm refuses unbounded reachability on models that are not graph-preserving (some interval
-``[0, u]`` with ``u > 0``) but computes step-bounded reachability ``F<=k`` on them. :func:`cross_check`
-therefore compares the native solver with Storm on the unbounded values when Storm can compute them
-and on the ``F<=k`` values otherwise, and says which; zero lower bounds are never changed.
+``[0, u]`` with ``u > 0``) but computes step-bounded reachability ``F<=k`` on them (raising
+:class:`StormUnsupportedError`; :func:`bmdp_mc.solvers.compare` falls back to ``F<=k`` there). Called
+through :func:`bmdp_mc.solvers.solve` with a :class:`~bmdp_mc.solvers.Storm` configuration.
 """
 
 from __future__ import annotations
 
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
@@ -24,66 +23,15 @@ from ..errors import BmdpError
 from ..imdp import IMDP, Rewards
 from ..io.stormpy_models import import_stormpy
 from ._graph import ranges
+from .problem import Kind, Nature, Problem, Solution
 
-__all__ = [
-    "DEFAULT_PRECISION",
-    "FALLBACK_STEPS",
-    "StormUnsupportedError",
-    "CrossCheck",
-    "to_storm",
-    "storm_reachability",
-    "storm_interval",
-    "cross_check",
-    "storm_reward_interval",
-    "absorbing_targets",
-    "cross_check_reward",
-]
-
-#: Absolute stopping threshold of Storm's value iteration: far below the 1e-6 of the cross-check.
-DEFAULT_PRECISION = 1e-12
-#: Step bound of the comparison on models that are not graph-preserving (unless the query has its own).
-FALLBACK_STEPS = 100
+__all__ = ["StormUnsupportedError", "to_storm", "solve", "solve_natures", "absorbing_targets"]
 
 _TARGET, _CONSTRAINT, _REWARD = "target", "constraint", "reward"
 
 
 class StormUnsupportedError(BmdpError):
     """Storm cannot answer this query on this model (unbounded reachability without graph-preservation)."""
-
-
-@dataclass(frozen=True, eq=False)
-class CrossCheck:
-    """The values the native solver and Storm computed for the same query, and how far apart they are.
-
-    Attributes
-    ----------
-    comparison : ``"unbounded"`` or ``"bounded k=<steps>"``, the query that was compared.
-    steps : step bound of the compared query, ``None`` when unbounded.
-    native_lower, native_upper : (n,) native values, nature minimising / maximising the probability.
-    storm_lower, storm_upper : (n,) Storm's values of the same query.
-    native_seconds : time the native solver took for the compared query (0 when its values were given).
-    storm_seconds : time Storm took, building its model included.
-    """
-
-    comparison: str
-    steps: int | None
-    native_lower: np.ndarray
-    native_upper: np.ndarray
-    storm_lower: np.ndarray
-    storm_upper: np.ndarray
-    native_seconds: float = 0.0
-    storm_seconds: float = 0.0
-
-    @property
-    def max_abs_diff(self) -> float:
-        """Largest ``|native - Storm|`` over all states and both resolutions (equal infinities differ by 0)."""
-        return max(_max_diff(self.native_lower, self.storm_lower), _max_diff(self.native_upper, self.storm_upper))
-
-
-def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
-    same = a == b
-    with np.errstate(invalid="ignore"):
-        return float(np.max(np.where(same, 0.0, np.abs(a - b)), initial=0.0))
 
 
 def to_storm(model: IMDP, *, labels: Mapping[str, np.ndarray] | None = None):
@@ -107,109 +55,51 @@ def to_storm(model: IMDP, *, labels: Mapping[str, np.ndarray] | None = None):
         return sp.build_model_from_umb(str(path), options=options)
 
 
-def storm_reachability(
-    model: IMDP,
-    target: np.ndarray,
-    *,
-    constraint: np.ndarray | None = None,
-    steps: int | None = None,
-    maximize: bool = True,
-    nature: str = "min",
-    precision: float = DEFAULT_PRECISION,
-    with_policy: bool = True,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Storm's probability of ``constraint U target`` (``U<=steps`` if given) per state, and its policy.
+def solve(problem: Problem, *, precision: float, relative: bool, policy: bool) -> Solution:
+    """Storm's values (and, with ``policy``, its scheduler) of ``problem``; see :func:`solve_natures`."""
+    started = time.perf_counter()
+    values, choices = _StormQuery(problem, precision, relative).solve(problem.nature, with_policy=policy)
+    return _solution(values, choices, time.perf_counter() - started)
 
-    Parameters
-    ----------
-    target, constraint : (n,) bool masks; no constraint means plain eventually.
-    steps : step bound, ``None`` for unbounded.
-    maximize : the controller maximises (``Pmax``) or minimises (``Pmin``).
-    nature : ``"min"`` or ``"max"``, how the intervals are resolved against the probability.
-    precision : absolute stopping threshold of Storm's value iteration.
-    with_policy : also extract Storm's scheduler.
 
-    Returns
-    -------
-    values : (n,) float array.
-    policy : (n,) local choice index per state (Storm's scheduler; 0 where Storm leaves it undefined,
-        i.e. outside the constraint, where every choice attains the value 0). ``None`` when not asked for,
-        for step-bounded queries (whose optimal policies depend on the step), and where Storm cannot
-        extract one (``Pmax`` on interval models with end components).
+def solve_natures(problem: Problem, *, precision: float, relative: bool,
+                  policy: bool) -> tuple[Solution, Solution]:
+    """Storm's solutions of ``problem`` with nature pessimistic, then optimistic, on one Storm model.
+
+    ``precision`` and ``relative``: Storm's stopping criterion of value iteration (absolute unless
+    ``relative``); ``policy``: also extract Storm's scheduler (local choice index per state, 0 where Storm
+    leaves it undefined, i.e. where every choice attains the value; None for step-bounded queries, whose
+    optimal policies depend on the step, and where Storm cannot extract one: ``Pmax`` on interval models
+    with end components). Raises :class:`StormUnsupportedError` where Storm refuses the query (unbounded
+    properties on models that are not graph-preserving; minimised rewards with end components).
     """
-    solver = _StormQuery(model, target, constraint, steps, maximize, precision)
-    return solver.solve(nature, with_policy=with_policy)
+    started = time.perf_counter()
+    query = _StormQuery(problem, precision, relative)
+    out = []
+    for nature in Nature:
+        values, choices = query.solve(nature, with_policy=policy)
+        out.append(_solution(values, choices, time.perf_counter() - started))
+        started = time.perf_counter()
+    return out[0], out[1]
 
 
-def storm_interval(
-    model: IMDP,
-    target: np.ndarray,
-    *,
-    constraint: np.ndarray | None = None,
-    steps: int | None = None,
-    maximize: bool = True,
-    precision: float = DEFAULT_PRECISION,
-    with_policy: bool = True,
-    relative: bool = False,
-    next_step: bool = False,
-) -> tuple[tuple[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray | None]]:
-    """Both resolutions of :func:`storm_reachability` (nature ``"min"`` then ``"max"``) on one Storm model;
-    ``relative``: Storm's relative stopping criterion; ``next_step``: ``X target`` instead of the until."""
-    solver = _StormQuery(model, target, constraint, steps, maximize, precision, relative=relative,
-                         next_step=next_step)
-    return solver.solve("min", with_policy=with_policy), solver.solve("max", with_policy=with_policy)
-
-
-def cross_check(
-    model: IMDP,
-    target: np.ndarray,
-    *,
-    constraint: np.ndarray | None = None,
-    steps: int | None = None,
-    maximize: bool = True,
-    native: tuple[np.ndarray, np.ndarray] | None = None,
-    fallback_steps: int = FALLBACK_STEPS,
-    precision: float = DEFAULT_PRECISION,
-    relative: bool = False,
-    next_step: bool = False,
-) -> CrossCheck:
-    """Compare the native solver with Storm on the query, or on ``F<=fallback_steps`` where Storm cannot.
-
-    ``precision`` and ``relative`` are Storm's stopping criterion; ``next_step`` compares ``X target``.
-
-    The query itself is compared when it is step-bounded or the model is graph-preserving; otherwise the
-    same query bounded to ``fallback_steps`` steps. ``native`` may pass the native (nature-min,
-    nature-max) values of the query itself, which are then reused when the query itself is compared.
-    """
-    from .ivi import solve_interval
-
-    compared = steps if steps is not None or model.is_graph_preserving or next_step else fallback_steps
-    start = time.perf_counter()
-    if native is None or compared != steps:
-        low, high = solve_interval(model, target, constraint=constraint, steps=compared, maximize=maximize)
-        native = (low.values, high.values)
-    solved = time.perf_counter()
-    (storm_low, _), (storm_high, _) = storm_interval(
-        model, target, constraint=constraint, steps=compared, maximize=maximize, precision=precision, with_policy=False,
-        relative=relative, next_step=next_step,
-    )
-    return CrossCheck(
-        comparison="next" if next_step else "unbounded" if compared is None else f"bounded k={compared}",
-        steps=compared,
-        native_lower=np.asarray(native[0], dtype=float),
-        native_upper=np.asarray(native[1], dtype=float),
-        storm_lower=storm_low,
-        storm_upper=storm_high,
-        native_seconds=solved - start,
-        storm_seconds=time.perf_counter() - solved,
-    )
+def _solution(values: np.ndarray, policy: np.ndarray | None, seconds: float) -> Solution:
+    """Storm's answer as a :class:`Solution`: no iteration count, nothing certified."""
+    return Solution(values=values, policy=policy, iterations=0, converged=True, seconds=seconds)
 
 
 class _StormQuery:
     """One reachability query on one Storm model, solvable under either resolution of nature."""
 
-    def __init__(self, model: IMDP, target, constraint, steps: int | None, maximize: bool, precision: float,
-                 rewards: Rewards | None = None, *, relative: bool = False, next_step: bool = False):
+    def __init__(self, problem: Problem, precision: float, relative: bool):
+        model, steps, rewards = problem.model, problem.steps, problem.rewards
+        next_step = problem.kind is Kind.NEXT
+        target, constraint = problem.target, problem.constraint
+        if problem.kind is Kind.CUMULATIVE and target is not None:  # Storm's C<=k has no target: absorb it
+            model, rewards = absorbing_targets(model, rewards, target)
+        if target is None:
+            target = np.zeros(model.num_states, dtype=bool)
+        maximize = problem.maximize
         if steps is None and not model.is_graph_preserving and not next_step:
             zeros = int(np.count_nonzero((model.lower == 0.0) & (model.upper > 0.0)))
             what, bounded = ("reachability rewards", "C<=k") if rewards is not None else ("reachability", "F<=k")
@@ -242,10 +132,8 @@ class _StormQuery:
         minmax.precision = sp.Rational(precision)
         minmax.relative_termination_criterion = relative
 
-    def solve(self, nature: str, *, with_policy: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        if nature not in ("min", "max"):
-            raise ValueError(f"nature must be 'min' or 'max', not {nature!r}")
-        robust = (nature == "min") == self.maximize
+    def solve(self, nature: Nature, *, with_policy: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        robust = (nature is Nature.PESSIMISTIC) == self.maximize
         mode = self.sp.UncertaintyResolutionMode.ROBUST if robust else self.sp.UncertaintyResolutionMode.COOPERATIVE
         with_policy = with_policy and self.steps is None
         try:
@@ -299,25 +187,6 @@ def _with_rewards(sp, storm_model, model: IMDP, rewards: Rewards):
     return sp.models.SparseMdp[interval](components)
 
 
-def storm_reward_interval(
-    model: IMDP,
-    rewards: Rewards,
-    target: np.ndarray | None,
-    *,
-    steps: int | None = None,
-    maximize: bool = True,
-    precision: float = DEFAULT_PRECISION,
-    with_policy: bool = True,
-) -> tuple[tuple[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray | None]]:
-    """Storm's expected reward until ``target`` (``R[F target]``), or of ``steps`` steps (``R[C<=steps]``, then
-    ``target`` is ignored), with nature minimising and then maximising the reward; values and policies as
-    in :func:`storm_reachability`. Raises :class:`StormUnsupportedError` where Storm refuses the query
-    (zero lower bounds; minimising rewards with end components)."""
-    mask = np.zeros(model.num_states, dtype=bool) if target is None else np.asarray(target, dtype=bool)
-    solver = _StormQuery(model, mask, None, steps, maximize, precision, rewards=rewards)
-    return solver.solve("min", with_policy=with_policy), solver.solve("max", with_policy=with_policy)
-
-
 def absorbing_targets(model: IMDP, rewards: Rewards, target: np.ndarray) -> tuple[IMDP, Rewards]:
     """``model`` with every target state made absorbing (one ``[1,1]`` self-loop) and rewarding nothing there."""
     target = np.asarray(target, dtype=bool)
@@ -350,67 +219,3 @@ def absorbing_targets(model: IMDP, rewards: Rewards, target: np.ndarray) -> tupl
     absorbed = model.replace(choice_offsets=co, branch_offsets=bo, successors=succ, lower=lo, upper=hi,
                              action_names=names, choice_actions=acts, rewards={})
     return absorbed, Rewards(state=state, action=action)
-
-
-def cross_check_reward(
-    model: IMDP,
-    rewards: Rewards,
-    target: np.ndarray | None,
-    *,
-    steps: int | None = None,
-    maximize: bool = True,
-    native: tuple[np.ndarray, np.ndarray] | None = None,
-    fallback_steps: int = FALLBACK_STEPS,
-    precision: float = DEFAULT_PRECISION,
-) -> CrossCheck:
-    """Compare native and Storm expected rewards: ``R[F target]`` (``steps=None``) or ``R[C<=steps]``.
-
-    Where Storm refuses ``R[F target]`` (zero lower bounds; or a minimised reward on a model with end
-    components, which Storm does not support on interval models), the comparison is ``R[C<=fallback_steps]``
-    on the model with the target states made absorbing and reward-free (:func:`absorbing_targets`): the
-    reward collected until the target or ``fallback_steps`` steps, which native and Storm compute alike.
-    ``native`` may pass the native (nature-min, nature-max) values of the query itself.
-    """
-    from .rewards import solve_reward_interval
-
-    start = time.perf_counter()
-    if steps is not None or model.is_graph_preserving:
-        try:
-            (storm_low, _), (storm_high, _) = storm_reward_interval(
-                model, rewards, target, steps=steps, maximize=maximize, precision=precision, with_policy=False
-            )
-        except StormUnsupportedError:
-            if steps is not None:
-                raise
-        else:
-            solved = time.perf_counter()
-            if native is None:
-                low, high = solve_reward_interval(model, rewards, target, steps=steps, maximize=maximize)
-                native = (low.values, high.values)
-            return CrossCheck(
-                comparison="unbounded" if steps is None else f"bounded k={steps}",
-                steps=steps,
-                native_lower=np.asarray(native[0], dtype=float),
-                native_upper=np.asarray(native[1], dtype=float),
-                storm_lower=storm_low,
-                storm_upper=storm_high,
-                native_seconds=time.perf_counter() - solved,
-                storm_seconds=solved - start,
-            )
-    absorbed, absorbed_rewards = absorbing_targets(model, rewards, target)
-    start = time.perf_counter()
-    low, high = solve_reward_interval(absorbed, absorbed_rewards, target, steps=fallback_steps, maximize=maximize)
-    solved = time.perf_counter()
-    (storm_low, _), (storm_high, _) = storm_reward_interval(
-        absorbed, absorbed_rewards, None, steps=fallback_steps, maximize=maximize, precision=precision, with_policy=False
-    )
-    return CrossCheck(
-        comparison=f"bounded k={fallback_steps}",
-        steps=fallback_steps,
-        native_lower=low.values,
-        native_upper=high.values,
-        storm_lower=storm_low,
-        storm_upper=storm_high,
-        native_seconds=solved - start,
-        storm_seconds=time.perf_counter() - solved,
-    )
