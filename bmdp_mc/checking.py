@@ -43,7 +43,7 @@ from .textfile import read_text
 if TYPE_CHECKING:
     from .product import Product
 
-__all__ = ["ENGINES", "AGREEMENT", "FORMATS", "Result", "check", "check_model", "check_file", "load_model"]
+__all__ = ["ENGINES", "AGREEMENT", "READERS", "Result", "check", "check_model", "check_file", "load_model"]
 
 #: Engines of :func:`check`.
 ENGINES = ("native", "storm", "both")
@@ -53,7 +53,7 @@ AGREEMENT = 1e-6
 #: Storm's relative stopping threshold in ``--engine both`` (1000 times below the default precision).
 STORM_PRECISION = 1e-9
 #: File extension -> reader of every format :func:`load_model` knows.
-FORMATS: dict[str, Callable[[str | os.PathLike], IMDP]] = {
+READERS: dict[str, Callable[[str | os.PathLike], IMDP]] = {
     ".prism": read_prism,
     ".nm": read_prism,
     ".pm": read_prism,
@@ -186,7 +186,7 @@ class Result:
 
 
 def load_model(path: str | os.PathLike, constants: Mapping[str, object] | None = None) -> IMDP:
-    """Read a model file, the format chosen by its extension (see :data:`FORMATS`); ``constants`` define
+    """Read a model file, the format chosen by its extension (see :data:`READERS`); ``constants`` define
     the undefined constants of a PRISM-language model."""
     return _load(path, constants)[0]
 
@@ -194,9 +194,9 @@ def load_model(path: str | os.PathLike, constants: Mapping[str, object] | None =
 def _load(path: str | os.PathLike, constants: Mapping[str, object] | None) -> tuple[IMDP, dict[str, object]]:
     """The model and the values of its constants (PRISM-language files; empty for the other formats)."""
     path = Path(path)
-    reader = FORMATS.get(path.suffix.lower())
+    reader = READERS.get(path.suffix.lower())
     if reader is None:
-        known = ", ".join(sorted(FORMATS))
+        known = ", ".join(sorted(READERS))
         raise ModelLoadError(f"{path}: unsupported format {path.suffix or '(no extension)'!r}; supported extensions: {known}")
     if not path.exists():
         raise ModelLoadError(f"{path}: no such file")

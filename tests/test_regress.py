@@ -207,7 +207,7 @@ def _fake_run(tmp_path) -> tuple[regress.Manifest, Run]:
 
 def test_table_columns_and_statuses(tmp_path):
     m, run = _fake_run(tmp_path)
-    table = regress.format_table(run).splitlines()
+    table = regress.format_results(run).splitlines()
     assert table[0].split() == ["case", "lower", "upper", "expected", "diff", "time", "status"]
     assert table[2].split() == ["one", "0.25", "0.9", "[0.25,", "0.5]", "4.0e-01", "0.50s", "DRIFT"]
     assert table[3].split() == ["two", "-", "-", "-", "-", "0.00s", "ERROR"]

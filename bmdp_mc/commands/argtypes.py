@@ -6,9 +6,10 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from typing import Callable
 
-__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "fraction", "byte_size",
-           "format_bytes", "scheduler_address"]
+__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "fraction", "interval",
+           "point", "byte_size", "format_bytes", "scheduler_address"]
 
 
 def _int(text: str) -> int:
@@ -66,6 +67,30 @@ def fraction(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {text}")
     return value
+
+
+def interval(low: float, high: float, *, open_low: bool = False, unit: str = "") -> Callable[[str], float]:
+    """The type of a finite number in ``[low, high]`` (``(low, high]`` with ``open_low``); ``unit`` names
+    the unit in the message, e.g. ``degrees``."""
+    bracket = "(" if open_low else "["
+    where = f"{bracket}{low:g}, {high:g}]" + (f" {unit}" if unit else "")
+
+    def check(text: str) -> float:
+        value = _float(text)
+        if not (low < value if open_low else low <= value) or not value <= high:
+            raise argparse.ArgumentTypeError(f"must lie in {where}, got {text}")
+        return value
+
+    return check
+
+
+def point(text: str) -> tuple[float, float]:
+    """A point ``X,Y`` (where it lies is checked by the command)."""
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y, got {text!r}") from None
+    return (x, y)
 
 
 _SIZE = re.compile(r"(\d+(?:\.\d*)?|\.\d+)\s*([kmgt]?)i?b?", re.IGNORECASE)

@@ -20,19 +20,10 @@ from ..errors import BmdpError
 from ..imdp import IMDP
 from ..io import FORMATS, ExportError, export, output_files
 from ..io.explicit import explicit_paths
+from .argtypes import interval
 from .check import parse_constants
 
 __all__ = ["register", "run", "load_source"]
-
-
-def _epsilon(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must lie in (0, 1], got {text}")
-    return value
 
 
 def register(subparsers) -> None:
@@ -50,7 +41,7 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", required=True, metavar="PATH",
                    help="output file (explicit: the .tra path or its stem; .lab and .sta go beside it)")
     p.add_argument("--spec", metavar="FORMULA", help="co-safe LTL formula: export the product (label 'accept')")
-    p.add_argument("--epsilon", type=_epsilon, metavar="E",
+    p.add_argument("--epsilon", type=interval(0.0, 1.0, open_low=True), metavar="E",
                    help="raise every zero lower bound (with upper > 0) to E and drop [0,0] transitions; changes the values")
     p.add_argument("--terminal-label", metavar="LABEL",
                    help="bmdp-tool: label of the terminal states (default: accept, else goal)")
@@ -94,7 +85,7 @@ def load_source(source: str | Path, spec: str | None = None, constants: Mapping[
 
 
 def _load_model(source: Path, constants: Mapping[str, object]) -> IMDP:
-    from ..checking import FORMATS as READERS, load_model
+    from ..checking import READERS, load_model
     from ..io.stormpy_models import import_stormpy, read_prism
 
     if constants and READERS.get(source.suffix.lower()) is not read_prism:

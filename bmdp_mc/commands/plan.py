@@ -8,16 +8,9 @@ import json
 import math
 import sys
 
-__all__ = ["register", "run", "parse_point"]
+from .argtypes import point
 
-
-def parse_point(text: str) -> tuple[float, float]:
-    """``X,Y`` -> (x, y) for argparse."""
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y, got {text!r}") from None
-    return (x, y)
+__all__ = ["register", "run"]
 
 
 def register(subparsers) -> None:
@@ -26,7 +19,7 @@ def register(subparsers) -> None:
                               description=__doc__.splitlines()[0])
     p.add_argument("abstraction", metavar="ABSTRACTION", help="abstraction file (.npz, from the abstraction build)")
     p.add_argument("--spec", required=True, metavar="FORMULA", help="co-safe LTL formula over the region names")
-    p.add_argument("--start", type=parse_point, metavar="X,Y", help="start point (default: the workspace's)")
+    p.add_argument("--start", type=point, metavar="X,Y", help="start point (default: the workspace's)")
     p.add_argument("-o", "--output", metavar="POLICY", help="write the policy file (.npz) for `bmdp-mc simulate`")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)

@@ -50,5 +50,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(regress.results_json(manifest, outcome), indent=2))
     else:
-        print(regress.format_table(outcome))
+        print(regress.format_results(outcome))
     return 1 if outcome.failed else 0

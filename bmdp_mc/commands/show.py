@@ -9,19 +9,9 @@ import numpy as np
 from ..triangulation import DEFAULT_MIN_ANGLE, triangulate
 from ..workspace import load_workspace
 from ..atomic import check_output
-from .argtypes import positive_int
+from .argtypes import interval, positive_int
 
 __all__ = ["register", "run"]
-
-
-def _angle(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0 <= value <= 34:
-        raise argparse.ArgumentTypeError(f"must lie in [0, 34] degrees, got {value:g}")
-    return value
 
 
 def register(subparsers) -> None:
@@ -34,7 +24,7 @@ def register(subparsers) -> None:
                    help="write the map with its triangulation to this image (format from the suffix: png, svg, "
                         "pdf, ...; none: .png is added)")
     p.add_argument("--triangles", type=positive_int, metavar="N", help="target triangle count (default: the map's)")
-    p.add_argument("--min-angle", type=_angle, default=DEFAULT_MIN_ANGLE, metavar="DEG",
+    p.add_argument("--min-angle", type=interval(0.0, 34.0, unit="degrees"), default=DEFAULT_MIN_ANGLE, metavar="DEG",
                    help=f"minimum triangle angle in degrees (default {DEFAULT_MIN_ANGLE:g})")
     p.set_defaults(run=run)
 
