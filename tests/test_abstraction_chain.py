@@ -19,8 +19,8 @@ def equilateral(side: float = 1.0) -> np.ndarray:
     return side / np.sqrt(3) * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
-def controllers(corners, h, *, sigma=SIGMA, angle=0.0, origin=(0.0, 0.0), directions=8, targets=(0, 1, 2)):
-    chain = triangle_chain(corners, h=h, sigma=sigma, umax=UMAX, directions=directions, angle=angle, origin=origin)
+def controllers(corners, h, *, sigma=SIGMA, origin=(0.0, 0.0), directions=8, targets=(0, 1, 2)):
+    chain = triangle_chain(corners, h=h, sigma=sigma, umax=UMAX, directions=directions, origin=origin)
     out = solve_batch(
         [corners], [chain], [list(targets)], time_cost=TIME_WEIGHT * UMAX / h, diffusion=0.5 * sigma**2, umax=UMAX
     )
@@ -92,30 +92,19 @@ def test_vanishing_noise_exits_only_through_the_target_edge(corners):
     assert worst[1] < worst[0] / 50
 
 
-def test_equilateral_edges_have_the_same_intervals_when_the_grid_turns_with_the_triangle():
-    """Rotating the lattice (angle and origin) by 120 degrees about the centre maps the problem for
-    edge 0 onto that for edge k exactly; on a fixed lattice the three edges differ only by grid
-    alignment (checked loosely). The origin is generic so that no lattice arm ends exactly on a
-    corner (where the exit edge is decided by the lowest index, which breaks the symmetry)."""
+def test_equilateral_edges_differ_only_by_grid_alignment():
+    """On a fixed lattice the three edges of an equilateral triangle differ only by where the lattice
+    falls: the median node's hit probability of each edge is insensitive to it. The origin is generic so
+    that no lattice arm ends exactly on a corner."""
     corners = equilateral(1.0)
     h = 1 / np.sqrt(300)
     origin = h * np.array([0.318, 0.577])
 
-    def intervals(angle, edge):
-        c, s = np.cos(angle), np.sin(angle)
-        turned = np.array([[c, -s], [s, c]]) @ origin
-        chain, out = controllers(corners, h, angle=angle, origin=turned, targets=(edge,))
-        exits = out[0][1]
-        order = [edge, (edge + 1) % 3, (edge + 2) % 3]  # target, next edge, previous edge
-        return exits[:, order].min(axis=0), exits[:, order].max(axis=0), np.sort(exits[:, edge])
+    def hits(edge):
+        chain, out = controllers(corners, h, origin=origin, targets=(edge,))
+        return out[0][1][:, edge]
 
-    lo0, hi0, hits0 = intervals(0.0, 0)
-    for k in (1, 2):
-        lo, hi, hits = intervals(2 * np.pi * k / 3, k)
-        assert np.allclose(lo, lo0, atol=1e-9) and np.allclose(hi, hi0, atol=1e-9)
-        assert np.allclose(hits, hits0, atol=1e-9)
-    # fixed grid: the median node's hit probability is insensitive to where the lattice falls
-    medians = [np.median(intervals(0.0, k)[2]) for k in range(3)]
+    medians = [np.median(hits(k)) for k in range(3)]
     assert max(medians) - min(medians) < 1e-3
 
 

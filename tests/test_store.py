@@ -78,13 +78,13 @@ def test_a_compressed_member_claiming_more_than_deflate_gives_is_refused(small, 
         load(bomb)
 
 
-def test_lattice_points_without_rotation_are_the_rotated_formula_bitwise():
-    from bmdp_mc.abstraction.chain import lattice_frame
-
+def test_lattice_points_are_the_formula_with_the_identity_rotation_bitwise():
+    """Lattice points as the chain computed them when its lattice frame was a rotation (by 0)."""
     rng = np.random.default_rng(3)
     ij = np.vstack([[0, 0], [0, -5], [-7, 0], rng.integers(-10**6, 10**6, size=(5000, 2))])
+    rotation = np.array([[np.cos(0.0), -np.sin(0.0)], [np.sin(0.0), np.cos(0.0)]])
     for h, origin in ((1 / np.sqrt(750), (0.0116, 0.0211)), (0.05, (-3.25, 1e-9))):
-        formula = np.asarray(origin) + (ij * h) @ lattice_frame(0.0).T
+        formula = np.asarray(origin) + (ij * h) @ rotation.T
         assert np.array_equal(from_lattice(ij, h=h, origin=origin), formula)
 
 

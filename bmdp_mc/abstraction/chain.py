@@ -23,8 +23,8 @@ an exit through the edge it crosses (the first one along the arm; the lowest edg
 vertex). The chain is locally consistent (Definition 4.1): the mean jump is ``u dt`` exactly and the
 covariance is ``sigma^2 I dt + O(h) dt``.
 
-All geometry is computed in lattice coordinates of a frame (rotation ``angle`` and ``origin``), so a
-rigidly rotated problem gives the same chain; :func:`lattice_region` handles any convex region given
+All geometry is computed in lattice coordinates (units of ``h`` from the lattice ``origin``);
+:func:`lattice_region` handles any convex region given
 by half-planes (the refined chain of :mod:`.refine` uses a triangle cut by a window).
 """
 
@@ -37,7 +37,7 @@ import numpy as np
 
 __all__ = [
     "LATTICE_VECTORS", "DIRECTION_COUNTS", "TriangleChain", "triangle_chain", "direction_vectors", "bernoulli",
-    "lattice_region", "lattice_subset", "fitted_rates", "lattice_frame", "direction_table", "to_lattice", "from_lattice",
+    "lattice_region", "lattice_subset", "fitted_rates", "direction_table", "to_lattice", "from_lattice",
     "node_table", "nearest_in_table",
 ]
 
@@ -79,12 +79,11 @@ def direction_table(count: int) -> np.ndarray:
     return _TABLES[count]
 
 
-def direction_vectors(count: int, angle: float = 0.0) -> np.ndarray:
+def direction_vectors(count: int) -> np.ndarray:
     """(count, 2) world-frame unit vectors of the control directions."""
     v = LATTICE_VECTORS[_TABLES[count][:, 0]].astype(float)
     v /= np.hypot(v[:, 0], v[:, 1])[:, None]
-    c, s = np.cos(angle), np.sin(angle)
-    return v @ np.array([[c, s], [-s, c]])
+    return v
 
 
 def bernoulli(z: np.ndarray) -> np.ndarray:
@@ -198,49 +197,39 @@ def fitted_rates(arms: np.ndarray, sigma: float, umax: float) -> np.ndarray:
     return np.stack([cfit * bf / b, cfit * bb / a, 2 * d / (bt * (at + bt)), 2 * d / (at * (at + bt))], axis=-1)
 
 
-def lattice_frame(angle: float) -> np.ndarray:
-    """Rotation matrix (2, 2) from lattice to world directions."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
-
-
-def to_lattice(points: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0) -> np.ndarray:
+def to_lattice(points: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float]) -> np.ndarray:
     """(m, 2) lattice coordinates (units of ``h``) of the (m, 2) world ``points``."""
-    return (np.asarray(points, dtype=float).reshape(-1, 2) - np.asarray(origin, dtype=float)) @ lattice_frame(angle) / h
+    return (np.asarray(points, dtype=float).reshape(-1, 2) - np.asarray(origin, dtype=float)) / h
 
 
-def from_lattice(ij: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0) -> np.ndarray:
-    """(m, 2) world coordinates of the (m, 2) integer lattice points ``ij``: ``origin + R(angle) (i, j) h``,
+def from_lattice(ij: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float]) -> np.ndarray:
+    """(m, 2) world coordinates of the (m, 2) integer lattice points ``ij``: ``origin + (i, j) h``,
     computed exactly as the chain computes its nodes (so that nodes stored as lattice indices come back
     bitwise)."""
-    scaled = np.asarray(ij).reshape(-1, 2) * h
-    if angle == 0.0:  # the identity rotation changes no bit (x * 1 + y * 0 is x; x is never -0.0): skip it
-        return np.asarray(origin, dtype=float) + scaled
-    return np.asarray(origin, dtype=float) + scaled @ lattice_frame(angle).T
+    return np.asarray(origin, dtype=float) + np.asarray(ij).reshape(-1, 2) * h
 
 
 def node_table(
-    nodes: np.ndarray, corners: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float], angle: float = 0.0
+    nodes: np.ndarray, corners: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float]
 ) -> tuple[np.ndarray, np.ndarray]:
     """The node nearest to each lattice point of the bounding box of ``corners`` (one lattice point of
     margin): ``(lo, index)`` with ``index[i - lo[0], j - lo[1]]`` the row of ``nodes`` (N, 2)."""
     from scipy.spatial import cKDTree
 
-    ij = np.rint(to_lattice(corners, h=h, origin=origin, angle=angle)).astype(np.int64)
+    ij = np.rint(to_lattice(corners, h=h, origin=origin)).astype(np.int64)
     lo, hi = ij.min(axis=0) - 1, ij.max(axis=0) + 1
     ii, jj = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1), indexing="ij")
     grid = np.stack([ii.ravel(), jj.ravel()], axis=1).astype(float)
-    world = np.asarray(origin, dtype=float) + (grid * h) @ lattice_frame(angle).T
+    world = np.asarray(origin, dtype=float) + grid * h
     return lo, cKDTree(nodes).query(world)[1].reshape(ii.shape)
 
 
 def nearest_in_table(
     table: tuple[np.ndarray, np.ndarray], points: np.ndarray, *, h: float, origin: np.ndarray | tuple[float, float],
-    angle: float = 0.0,
 ) -> np.ndarray:
     """(m,) entry of a :func:`node_table` at the lattice point nearest to each of the (m, 2) points."""
     lo, index = table
-    ij = np.rint(to_lattice(points, h=h, origin=origin, angle=angle)).astype(np.int64) - lo
+    ij = np.rint(to_lattice(points, h=h, origin=origin)).astype(np.int64) - lo
     np.clip(ij, 0, np.array(index.shape) - 1, out=ij)
     return index[ij[:, 0], ij[:, 1]]
 
@@ -252,16 +241,14 @@ def triangle_chain(
     sigma: float,
     umax: float,
     directions: int = 8,
-    angle: float = 0.0,
     origin: tuple[float, float] = (0.0, 0.0),
 ) -> TriangleChain:
     """The chain on the counter-clockwise triangle ``corners`` (3, 2) for lattice spacing ``h``.
 
-    The lattice is ``origin + R(angle) (i, j) h`` for integers ``i, j``.
+    The lattice is ``origin + (i, j) h`` for integers ``i, j``.
     """
     table = _TABLES[directions]
-    rot = lattice_frame(angle)
-    local = to_lattice(corners, h=h, origin=origin, angle=angle)
+    local = to_lattice(corners, h=h, origin=origin)
     g, c0 = _barycentric(local)
     order = [2, 0, 1]  # side k = edge k, where the barycentric coordinate of corner k + 2 vanishes
     used = np.unique(table)
@@ -273,8 +260,8 @@ def triangle_chain(
     length = h * np.hypot(*LATTICE_VECTORS[table[:, 0]].T)  # (K,)
     rates = fitted_rates(frac[:, column] * length[None, :, None], sigma, umax)
     total = rates.sum(axis=-1)
-    world = from_lattice(nodes_ij, h=h, origin=origin, angle=angle)
-    arms = (LATTICE_VECTORS[table] * h) @ rot.T  # (K, 4, 2)
+    world = from_lattice(nodes_ij, h=h, origin=origin)
+    arms = LATTICE_VECTORS[table] * h  # (K, 4, 2)
     return TriangleChain(
         nodes=np.ascontiguousarray(world, dtype=float).reshape(-1, 2),
         dest=np.ascontiguousarray(target[:, column]),
