@@ -238,7 +238,9 @@ class Abstraction:
         return domain_corners(self.triangles[q], self.triangulation.neighbors[q] >= 0, self.delta)
 
     @cached_property
-    def _planes(self) -> tuple[np.ndarray, np.ndarray]:
+    def domain_half_planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (num_triangles, 3, 2) normals and (num_triangles, 3) offsets of the sides of every triangle's
+        domain (as :func:`~.entry.domain_planes` gives them for one triangle)."""
         n = self.num_triangles
         normal, offset = np.empty((n, 3, 2)), np.empty((n, 3))
         for q in range(n):
@@ -257,7 +259,7 @@ class Abstraction:
     def handover(self, triangles: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised switching rule: (next triangle or :attr:`failure`, local edge of the next triangle
         crossed (-1: no hand-over or a corner zone), whether the hand-over is resolved)."""
-        normal, offset = self._planes
+        normal, offset = self.domain_half_planes
         d = np.einsum("mkd,md->mk", normal[triangles], points) - offset[triangles]
         side = np.argmin(d, axis=1)
         stay = d[np.arange(len(points)), side] > 0.0

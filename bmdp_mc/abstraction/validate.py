@@ -199,7 +199,7 @@ def entry_point(a: Abstraction, q: int, rng: np.random.Generator, *, near_end: b
     hand-over) and in the free space; ``near_end``: within 0.1 of an end of the edge."""
     nb = a.triangulation.neighbors[q]
     edges = [k for k in range(3) if nb[k] >= 0]
-    normal, offset = a._planes
+    normal, offset = a.domain_half_planes
     for _ in range(1000):
         k = edges[int(rng.integers(len(edges)))]
         p0, p1 = a.triangles[q, k], a.triangles[q, (k + 1) % 3]

@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass, field, fields
 
 __all__ = [
-    "Formula", "Const", "Prop", "Not", "And", "Or", "Implies", "Iff",
+    "Formula", "Const", "Prop", "Unary", "Binary", "NAry", "Not", "And", "Or", "Implies", "Iff",
     "Next", "Finally", "Globally", "Until", "Release", "WeakUntil", "StrongRelease",
     "TRUE", "FALSE", "KEYWORDS",
 ]
@@ -74,7 +74,8 @@ class Formula:
         return cached
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
+        """Precedence level for printing (loosest first): operands at a looser level are bracketed."""
         return _ATOM
 
 
@@ -101,51 +102,55 @@ class Prop(Formula):
 
 
 @dataclass(frozen=True, eq=False)
-class _Unary(Formula):
+class Unary(Formula):
+    """An operator of one operand; ``symbol`` is its operator as printed."""
+
     arg: Formula
-    _symbol = ""
+    symbol = ""
 
     @property
     def children(self) -> tuple[Formula, ...]:
         return (self.arg,)
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
         return _UNARY
 
 
 @dataclass(frozen=True, eq=False)
-class Not(_Unary):
+class Not(Unary):
     """``!arg``."""
 
-    _symbol = "!"
+    symbol = "!"
 
 
 @dataclass(frozen=True, eq=False)
-class Next(_Unary):
+class Next(Unary):
     """``X arg``."""
 
-    _symbol = "X"
+    symbol = "X"
 
 
 @dataclass(frozen=True, eq=False)
-class Finally(_Unary):
+class Finally(Unary):
     """``F arg``."""
 
-    _symbol = "F"
+    symbol = "F"
 
 
 @dataclass(frozen=True, eq=False)
-class Globally(_Unary):
+class Globally(Unary):
     """``G arg``."""
 
-    _symbol = "G"
+    symbol = "G"
 
 
 @dataclass(frozen=True, eq=False)
-class _NAry(Formula):
+class NAry(Formula):
+    """An associative operator of two or more operands (``&``, ``|``); ``symbol`` as printed."""
+
     args: tuple[Formula, ...]
-    _symbol = ""
+    symbol = ""
 
     @property
     def children(self) -> tuple[Formula, ...]:
@@ -153,90 +158,92 @@ class _NAry(Formula):
 
 
 @dataclass(frozen=True, eq=False)
-class And(_NAry):
+class And(NAry):
     """Conjunction of two or more subformulas."""
 
-    _symbol = "&"
+    symbol = "&"
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
         return _AND
 
 
 @dataclass(frozen=True, eq=False)
-class Or(_NAry):
+class Or(NAry):
     """Disjunction of two or more subformulas."""
 
-    _symbol = "|"
+    symbol = "|"
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
         return _OR
 
 
 @dataclass(frozen=True, eq=False)
-class _Binary(Formula):
+class Binary(Formula):
+    """An operator of two operands (``->``, ``<->``, the binary temporal ones); ``symbol`` as printed."""
+
     left: Formula
     right: Formula
-    _symbol = ""
+    symbol = ""
 
     @property
     def children(self) -> tuple[Formula, ...]:
         return (self.left, self.right)
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
         return _BIN
 
 
 @dataclass(frozen=True, eq=False)
-class Implies(_Binary):
+class Implies(Binary):
     """``left -> right``."""
 
-    _symbol = "->"
+    symbol = "->"
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
         return _IMP
 
 
 @dataclass(frozen=True, eq=False)
-class Iff(_Binary):
+class Iff(Binary):
     """``left <-> right``."""
 
-    _symbol = "<->"
+    symbol = "<->"
 
     @property
-    def _level(self) -> int:
+    def level(self) -> int:
         return _IFF
 
 
 @dataclass(frozen=True, eq=False)
-class Until(_Binary):
+class Until(Binary):
     """``left U right``: right eventually holds, left holds until then."""
 
-    _symbol = "U"
+    symbol = "U"
 
 
 @dataclass(frozen=True, eq=False)
-class Release(_Binary):
+class Release(Binary):
     """``left R right``: right holds up to and including the first point where left holds."""
 
-    _symbol = "R"
+    symbol = "R"
 
 
 @dataclass(frozen=True, eq=False)
-class WeakUntil(_Binary):
+class WeakUntil(Binary):
     """``left W right``: ``left U right`` or ``G left``."""
 
-    _symbol = "W"
+    symbol = "W"
 
 
 @dataclass(frozen=True, eq=False)
-class StrongRelease(_Binary):
+class StrongRelease(Binary):
     """``left M right``: ``left R right`` and ``F left``."""
 
-    _symbol = "M"
+    symbol = "M"
 
 
 TRUE = Const(True)
@@ -245,25 +252,25 @@ FALSE = Const(False)
 
 def _wrap(node: Formula, minimum: int) -> str:
     text = _show(node)
-    return f"({text})" if node._level < minimum else text
+    return f"({text})" if node.level < minimum else text
 
 
 def _show(node: Formula) -> str:
     if isinstance(node, (Const, Prop)):
         return str(node)
-    if isinstance(node, _Unary):
+    if isinstance(node, Unary):
         inner = _wrap(node.arg, _UNARY)
         if isinstance(node, Not) or inner.startswith("("):
-            return f"{node._symbol}{inner}"
-        return f"{node._symbol} {inner}"
-    if isinstance(node, _NAry):
+            return f"{node.symbol}{inner}"
+        return f"{node.symbol} {inner}"
+    if isinstance(node, NAry):
         # binary temporal operands are bracketed too, for readability: (a U b) & c
-        return f" {node._symbol} ".join(_wrap(arg, _BIN + 1) for arg in node.args)
-    if isinstance(node, _Binary):
-        level = node._level
+        return f" {node.symbol} ".join(_wrap(arg, _BIN + 1) for arg in node.args)
+    if isinstance(node, Binary):
+        level = node.level
         if isinstance(node, Iff):  # left-associative
             left, right = _wrap(node.left, level), _wrap(node.right, level + 1)
         else:  # right-associative
             left, right = _wrap(node.left, level + 1), _wrap(node.right, level)
-        return f"{left} {node._symbol} {right}"
+        return f"{left} {node.symbol} {right}"
     raise TypeError(f"not a formula node: {node!r}")

@@ -24,7 +24,7 @@ from .ast import (
 )
 from .nnf import check_cosafe
 
-__all__ = ["parse", "MAX_NESTING", "PRECEDENCES"]
+__all__ = ["parse", "parse_tree", "build_formula", "MAX_NESTING", "PRECEDENCES"]
 
 #: Deepest nesting of operators and parentheses accepted (like Python's limit on nested parentheses).
 MAX_NESTING = 200
@@ -89,7 +89,7 @@ def parse(text: str, *, cosafe: bool = True, precedence: str = "standard") -> Fo
     ValueError
         ``precedence`` is not one of :data:`PRECEDENCES`.
     """
-    formula = _build(parse_tree(text, precedence))
+    formula = build_formula(parse_tree(text, precedence))
     if cosafe:
         check_cosafe(formula)
     return formula
@@ -139,7 +139,7 @@ def _syntax_error(exc: UnexpectedInput, text: str, precedence: str = "standard")
     return LTLSyntaxError(message, line=line, column=column, text=offending, expected=expected)
 
 
-def _build(tree: lark.Tree) -> Formula:
+def build_formula(tree: lark.Tree) -> Formula:
     """The formula of a parse tree, built without recursion (so depth is checked, not overflowed)."""
     # Post-order traversal: (node, depth, children visited?)
     stack: list[tuple[object, int, bool]] = [(tree, 0, False)]

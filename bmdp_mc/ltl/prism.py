@@ -23,8 +23,8 @@ import re
 import lark
 
 from ..errors import LTLSyntaxError
-from .ast import Const, Formula, Iff, Implies, Not, Prop, _Binary, _NAry, _Unary
-from .parser import _build, parse, parse_tree
+from .ast import Const, Formula, Iff, Implies, Not, Prop, Binary, NAry, Unary
+from .parser import build_formula, parse, parse_tree
 
 __all__ = ["prism_ambiguity", "precedence_warning", "explicit"]
 
@@ -56,7 +56,7 @@ def prism_ambiguity(text: str) -> str | None:
     prism_error: LTLSyntaxError | None = None
     try:
         tree = parse_tree(text, "prism")
-        prism: Formula | None = _build(tree)
+        prism: Formula | None = build_formula(tree)
     except LTLSyntaxError as exc:
         prism, prism_error = None, exc
     if standard == prism:  # the same tree, or neither parses
@@ -117,17 +117,17 @@ def explicit(formula: Formula, quoted: frozenset[str] | set[str] = frozenset(), 
         return str(formula)
     if isinstance(formula, Prop):
         return f'"{formula.name}"' if formula.name in quoted else str(formula)
-    if isinstance(formula, _Unary):
+    if isinstance(formula, Unary):
         arg = formula.arg
         inner = explicit(arg, quoted, prism_arrows=arrows)
-        if isinstance(arg, (_NAry, _Binary)):
+        if isinstance(arg, (NAry, Binary)):
             inner = f"({inner})"
         if isinstance(formula, Not):
             return f"!{inner}"
-        return f"{formula._symbol} {inner}"
-    if isinstance(formula, (_NAry, _Binary)):
+        return f"{formula.symbol} {inner}"
+    if isinstance(formula, (NAry, Binary)):
         parts = [_operand(arg, quoted, arrows) for arg in formula.children]
-        symbol = formula._symbol
+        symbol = formula.symbol
         if isinstance(formula, Implies) and arrows.get("=>"):
             symbol = "=>"
         elif isinstance(formula, Iff) and arrows.get("<=>"):
