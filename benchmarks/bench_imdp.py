@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bmdp_mc.baselines.imdp import run_imdp, simulate_imdp
+from bmdp_mc.baselines.imdp_sampling import run_imdp, simulate_imdp
 from bmdp_mc.triangulation import triangulate
 from bmdp_mc.workspace import load_workspace
 

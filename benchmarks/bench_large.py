@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 _RUN = r"""
 import json, os, resource, sys, time
 from bmdp_mc.abstraction import build, load
-from bmdp_mc.mainjob import SPECS
+from bmdp_mc.experiment import SPECS
 from bmdp_mc.planning import plan
 from bmdp_mc.simulation import simulate
 

@@ -13,7 +13,7 @@ import statistics
 import time
 
 from bmdp_mc.abstraction import build, load
-from bmdp_mc.mainjob import SPECS
+from bmdp_mc.experiment import SPECS
 from bmdp_mc.planning import plan
 from bmdp_mc.simulation import simulate
 

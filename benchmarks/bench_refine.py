@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from bmdp_mc.abstraction import build, load  # noqa: E402
 from bmdp_mc.abstraction.refinement import PER_ROUND, refine_rounds  # noqa: E402
-from bmdp_mc.mainjob import SPECS  # noqa: E402
+from bmdp_mc.experiment import SPECS  # noqa: E402
 from bmdp_mc.simulation import simulate  # noqa: E402
 
 

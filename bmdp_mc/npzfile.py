@@ -1,6 +1,6 @@
 """Reading bmdp_mc's own ``.npz`` files (abstractions, policies) safely: never unpickling, and checking
 the ``format`` member that names the file kind and its version; writing them with the members that
-compress deflated and the others stored (:func:`write_members`)."""
+compress deflated and the others stored (:func:`write_archive`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-__all__ = ["read_members", "write_members", "typed_meta", "archive_format", "check_member_sizes", "MemberSizeError",
+__all__ = ["read_members", "write_archive", "typed_meta", "archive_format", "check_member_sizes", "MemberSizeError",
            "MAX_RATIO", "SAMPLE_BYTES"]
 
 #: Bytes of a member compressed on trial to decide whether it is stored deflated.
@@ -108,7 +108,7 @@ def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception
     return members
 
 
-def write_members(f: BinaryIO, members: Mapping[str, np.ndarray]) -> None:
+def _write_members(f: BinaryIO, members: Mapping[str, np.ndarray]) -> None:
     """Write ``members`` as an ``.npz`` archive (``np.load`` reads it) to the open binary file ``f``:
     each member deflated when its first :data:`SAMPLE_BYTES` shrink by at least 10 % (level 1 on
     trial), else stored, so incompressible data (such as full-precision floats) is read back at disk
@@ -122,6 +122,17 @@ def write_members(f: BinaryIO, members: Mapping[str, np.ndarray]) -> None:
             info.compress_type = zipfile.ZIP_DEFLATED if small else zipfile.ZIP_STORED
             with archive.open(info, "w", force_zip64=True) as out:
                 np.lib.format.write_array(out, array, allow_pickle=False)
+
+
+def write_archive(f: BinaryIO, *, fmt: str, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
+    """Write one of bmdp_mc's archives, as :func:`read_members` and :func:`typed_meta` read it, to the open
+    binary file ``f``: the ``format`` member ``fmt``, ``meta`` as a UTF-8 JSON member (keys sorted) and
+    ``arrays`` (:func:`_write_members`)."""
+    _write_members(f, {
+        "format": np.array(fmt),
+        "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
+        **arrays,
+    })
 
 
 def typed_meta(members: dict[str, np.ndarray], dtypes: dict[str, Any]) -> dict[str, Any]:

@@ -20,15 +20,15 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
 * The **start** point (default: the workspace's) gives its triangle ``q0`` and the initial product
   state ``(q0, delta(z0, L(q0)))``.
 
-The DFA reads the region of each triangle entered; letter ``0`` is "no region", letter ``k`` is
-region ``k - 1`` of the workspace (regions do not overlap, so every triangle has one letter).
+The DFA reads the region of each triangle entered (:mod:`bmdp_mc.region_automaton`: letter ``0`` is "no
+region", letter ``k`` is region ``k - 1`` of the workspace).
 
 The policy file (``Plan.save`` / :func:`load_policy`) is an ``.npz`` archive of plain arrays read
 with ``allow_pickle=False``: the format string :data:`POLICY_FORMAT`, a JSON ``meta`` member (spec,
 region names, abstraction digest, start, initial product state, timings, value ranges) and per
 product state its (triangle, DFA state), the chosen local choice of both policies (-1 at absorbing
 states) and their lower/upper values, plus the DFA's successor table over the letters. Members that
-compress are deflated (:func:`~bmdp_mc.npzfile.write_members`; ``np.load`` reads either way).
+compress are deflated (:func:`~bmdp_mc.npzfile.write_archive`; ``np.load`` reads either way).
 """
 
 from __future__ import annotations
@@ -45,11 +45,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .abstraction.start import start_model
-from .errors import BmdpError, PropertyError
+from .errors import BmdpError
 from .imdp import IMDP
-from .ltl import to_dfa
-from .npzfile import read_members, typed_meta, write_members
+from .npzfile import read_members, typed_meta, write_archive
 from .product import Product, build_product
+from .region_automaton import region_automaton
 from .solvers import IVI, Nature, Problem, Solution, solve
 
 if TYPE_CHECKING:
@@ -69,7 +69,6 @@ __all__ = [
     "evaluate_policy",
     "restrict",
     "abstraction_digest",
-    "letter_valuations",
 ]
 
 #: Format identifier and version of policy files.
@@ -169,11 +168,7 @@ class HybridPolicy:
         for w, r in self.policies.items():
             arrays.update({f"{w}_choice": r.choice, f"{w}_lower": r.lower, f"{w}_upper": r.upper})
         with open(path, "wb") as f:
-            write_members(f, {
-                "format": np.array(POLICY_FORMAT),
-                "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
-                **arrays,
-            })
+            write_archive(f, fmt=POLICY_FORMAT, meta=meta, arrays=arrays)
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,16 +250,6 @@ class Plan:
 
 
 # ---------------------------------------------------------------------------------------- planning
-def letter_valuations(region_names: tuple[str, ...] | list[str], propositions: tuple[str, ...]) -> np.ndarray:
-    """(R + 1, |propositions|) valuations of the letters: row 0 no region, row k region k - 1."""
-    names = list(region_names)
-    out = np.zeros((len(names) + 1, len(propositions)), dtype=bool)
-    for j, p in enumerate(propositions):
-        if p in names:
-            out[names.index(p) + 1, j] = True
-    return out
-
-
 def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | None = None, *,
          kernels: str = "auto") -> Plan:
     """Pessimistic and optimistic policies of the co-safe LTL ``spec`` over the abstraction's regions,
@@ -273,12 +258,7 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     t0 = time.perf_counter()
     A = abstraction
     regions = tuple(A.triangulation.region_names)
-    dfa = to_dfa(spec)
-    unknown = [p for p in dfa.propositions if p not in regions]
-    if unknown:
-        raise PropertyError(
-            f"spec uses atom {unknown[0]!r} which names no region; the regions are: {', '.join(regions) or 'none'}"
-        )
+    dfa, automaton = region_automaton(spec, regions)
     t1 = time.perf_counter()
 
     point = tuple(float(v) for v in (A.workspace.start if start is None else start))
@@ -316,10 +296,6 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     s0 = int(product.initial)
     errors = {"pessimistic": {"lower": _width(pess, s0), "upper": _width(pess_upper, s0)},
               "optimistic": {"lower": _width(opt_lower, s0), "upper": _width(opt, s0)}}
-    letters = letter_valuations(regions, dfa.propositions)
-    accepting = np.zeros(dfa.num_states, dtype=bool)
-    accepting[sorted(dfa.accepting)] = True
-    table = np.asarray(dfa.table(letters), dtype=np.int64)
     seconds = {"dfa": t1 - t0, "product": t2 - t1, "solve": t3 - t2, "evaluate": t4 - t3}
     hybrid = HybridPolicy(
         spec=spec,
@@ -327,10 +303,10 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
         digest=abstraction_digest(A),
         model_state=product.model_state,
         dfa_state=product.dfa_state,
-        dfa_table=table,
-        dfa_initial=int(dfa.initial),
-        accepting=accepting,
-        rejecting=_dead(table, accepting),
+        dfa_table=automaton.table,
+        dfa_initial=automaton.initial,
+        accepting=automaton.accepting,
+        rejecting=automaton.rejecting,
         initial=int(product.initial),
         start=point,
         policies=policies,
@@ -378,16 +354,6 @@ def evaluate_policy(model: IMDP, policy: np.ndarray, target: np.ndarray, *, natu
     (``"below"``: a sound lower bound)."""
     problem = Problem.reach(restrict(model, policy), target, nature=Nature(nature))
     return solve(problem, IVI(kernels=kernels, certify=certify)).values
-
-
-def _dead(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:
-    """(Z,) DFA states from which no accepting state can be reached over the letters of ``table``."""
-    live = accepting.copy()
-    while True:
-        grown = live | live[table].any(axis=1)
-        if np.array_equal(grown, live):
-            return ~live
-        live = grown
 
 
 _DIGESTS: "weakref.WeakKeyDictionary[Any, str]" = weakref.WeakKeyDictionary()

@@ -33,6 +33,7 @@ import scipy.sparse as sp
 
 from .errors import PropertyError
 from .imdp import IMDP
+from .region_automaton import dead_states
 
 __all__ = ["Product", "build_product", "product_for_formula", "ACCEPT_ACTION", "REJECT_ACTION", "ACCEPT_LABEL"]
 
@@ -149,7 +150,7 @@ def build_product(model: IMDP, dfa: DFALike, *, label_map: Mapping[str, str] | N
     table = np.asarray(dfa.table(valuations), dtype=np.int64)  # (Z, k): DFA successor per letter
     accepting = np.zeros(Z, dtype=bool)
     accepting[sorted(dfa.accepting)] = True
-    stop = accepting | _dead_states(table, accepting)
+    stop = accepting | dead_states(table, accepting)
     start = model.initial * Z + int(table[dfa.initial, letter[model.initial]])
     keys, key_map = _reachable_keys(model, letter, table, stop, start, Z)
     ms, zs = keys // Z, keys % Z
@@ -176,19 +177,6 @@ def _letters(model: IMDP, dfa: DFALike, label_map: Mapping[str, str] | None) -> 
     _, first, letter = np.unique(codes, return_index=True, return_inverse=True)
     valuations = np.array([model.labels[name][first] for name in names], dtype=bool).reshape(len(names), len(first))
     return letter.astype(np.int64).reshape(n), valuations.T
-
-
-def _dead_states(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:
-    """(Z,) DFA states from which no accepting state is reachable through the letters of ``table``."""
-    Z, k = table.shape
-    step = sp.csr_matrix((np.ones(Z * k), (np.repeat(np.arange(Z), k), table.ravel())), shape=(Z, Z))
-    live = accepting.copy()
-    for _ in range(Z):
-        grown = live | (step @ live.astype(float) > 0)
-        if np.array_equal(grown, live):
-            break
-        live = grown
-    return ~live
 
 
 def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ __all__ = ["write_report", "render_report", "ReportError", "REPORT_NAME", "FIGUR
 
 REPORT_NAME = "report.html"
 
-#: Figure key -> caption (the figures of :data:`bmdp_mc.mainjob.FIGURES`).
+#: Figure key -> caption (the figures of :data:`bmdp_mc.experiment.FIGURES`).
 FIGURE_CAPTIONS: dict[str, str] = {
     "route": "The route the pessimistic policy aims at from the start: one arrow per triangle, one colour per "
              "stage of the task (DFA state), the triangles of each stage shaded.",
@@ -57,7 +57,7 @@ def _e(value: Any) -> str:
 
 
 def _results_table(rows: list[dict[str, Any]]) -> str:
-    from .mainjob import format_range
+    from .experiment import format_range
 
     head = ("method", "task", "abstraction time (s)", "policy time (s)", "runs", "success rate", "95% interval",
             "pessimistic [lower, upper]", "optimistic [lower, upper]")
@@ -107,7 +107,7 @@ def render_report(out: str | Path, results: dict[str, Any]) -> str:
     rows = results.get("rows", [])
     specs = results.get("specs") or {r["spec"]: r.get("formula", "") for r in rows}
     command = results.get("command")
-    command_text = "called from Python (bmdp_mc.mainjob.run_main_job)" if command is None else \
+    command_text = "called from Python (bmdp_mc.experiment.run_main_job)" if command is None else \
         shlex.join(str(a) for a in command)
     title = f"bmdp-mc run: {results.get('workspace_name', Path(str(results.get('workspace', ''))).stem)}"
     stages = results.get("stages", [])

@@ -37,6 +37,7 @@ import numpy as np
 import shapely
 
 from .errors import BmdpError
+from .region_automaton import RegionAutomaton
 from .triangulation import Triangulation
 from .workspace import Workspace
 
@@ -49,7 +50,6 @@ __all__ = [
     "MAX_TIME",
     "SEGMENT_SAMPLES",
     "STATUS",
-    "Automaton",
     "Controller",
     "Discretisation",
     "TriangleCells",
@@ -71,22 +71,6 @@ SEGMENT_SAMPLES = 4
 #: Status codes of a run (index = code).
 STATUS: tuple[str, ...] = ("running", "success", "obstacle", "bounds", "timeout", "rejected", "uncontrolled")
 _RUNNING, _SUCCESS, _OBSTACLE, _BOUNDS, _TIMEOUT, _REJECTED, _UNCONTROLLED = range(len(STATUS))
-
-
-@dataclass(frozen=True, eq=False)
-class Automaton:
-    """A DFA over letter indices: ``table[z, letter]`` successor, ``accepting`` and ``rejecting``
-    (cannot accept any more) masks per state."""
-
-    table: np.ndarray
-    initial: int
-    accepting: np.ndarray
-    rejecting: np.ndarray
-
-    @classmethod
-    def from_policy(cls, policy: "HybridPolicy") -> "Automaton":
-        """The DFA of a hybrid policy (letters: 0 = no region, k = region k - 1)."""
-        return cls(policy.dfa_table, policy.dfa_initial, policy.accepting, policy.rejecting)
 
 
 class Controller(Protocol):
@@ -235,7 +219,7 @@ def wilson(successes: int, runs: int, z: float = 1.959963984540054) -> tuple[flo
 def simulate_closed_loop(
     geometry: Geometry,
     controller: Controller,
-    automaton: Automaton,
+    automaton: RegionAutomaton,
     start: tuple[float, float],
     *,
     discretisation: Discretisation | None = None,
@@ -328,7 +312,7 @@ def simulate_closed_loop(
     return Outcome(status=status, time=end, paths=paths, dt=dt, max_time=max_time, seed=seed)
 
 
-def _judge(automaton: Automaton, z: np.ndarray, status: np.ndarray, runs: np.ndarray) -> None:
+def _judge(automaton: RegionAutomaton, z: np.ndarray, status: np.ndarray, runs: np.ndarray) -> None:
     """Mark the ``runs`` whose automaton state accepts (success) or can no longer accept (rejected)."""
     zr = z[runs]
     status[runs[automaton.accepting[zr]]] = _SUCCESS
@@ -472,6 +456,6 @@ def simulate(
     geometry = Geometry(abstraction.workspace, abstraction.triangulation)
     cells = EntryCells(abstraction, abstraction.start_state, controller.start_triangle)
     return simulate_closed_loop(
-        geometry, controller, Automaton.from_policy(hybrid), hybrid.start, discretisation=cells,
+        geometry, controller, RegionAutomaton.from_policy(hybrid), hybrid.start, discretisation=cells,
         runs=runs, seed=seed, dt=dt, max_time=max_time, record=record,
     )

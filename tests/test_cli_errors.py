@@ -298,7 +298,7 @@ def test_run_folder_complete_marker_and_corrupt_cache(tmp_path, monkeypatch):
     file whole; an unreadable cache entry is rebuilt with one notice."""
     from bmdp_mc import simulation
     from bmdp_mc.abstraction import load
-    from bmdp_mc.mainjob import COMPLETE, run_main_job
+    from bmdp_mc.experiment import COMPLETE, run_main_job
     from bmdp_mc.planning import load_policy
 
     (tmp_path / "W.json").write_text(json.dumps(SMALL))

@@ -1,4 +1,4 @@
-"""The iMDP baseline (bmdp_mc.baselines.imdp): the chain's drift against the SDE's, walls and corners
+"""The iMDP baseline (bmdp_mc.baselines.imdp_sampling): the chain's drift against the SDE's, walls and corners
 as failure, the controller against a brute-force nearest sample, reproducibility, success rising with
 the budget (simulated with the shared simulator), the value against the simulated discounted success,
 the DFA product on a detour task, the main job's rows and option errors."""
@@ -11,11 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from bmdp_mc.baselines import imdp as M
+from bmdp_mc.baselines import imdp_sampling as M
 from bmdp_mc.cli import main
 from bmdp_mc.errors import BmdpError, PropertyError
-from bmdp_mc.mainjob import Context, run_main_job
-from bmdp_mc.simulation import STATUS, Automaton
+from bmdp_mc.experiment import run_main_job
+from bmdp_mc.methods import Context
+from bmdp_mc.region_automaton import RegionAutomaton
+from bmdp_mc.simulation import STATUS
 from bmdp_mc.triangulation import triangulate
 from bmdp_mc.workspace import load_workspace, parse_workspace
 
@@ -40,7 +42,7 @@ def large(corridor):
 
 def _square_chain(samples: int) -> M._Chain:
     ws = parse_workspace({"bounds": [0, 0, 2, 2], "regions": {"goal": [1.8, 1.8, 2, 2]}, "start": [0.5, 0.5]})
-    automaton = Automaton(np.array([[0, 1], [1, 1]]), 0, np.array([False, True]), np.array([False, False]))
+    automaton = RegionAutomaton(np.array([[0, 1], [1, 1]]), 0, np.array([False, True]), np.array([False, False]))
     chain = M._Chain(ws, automaton, np.random.default_rng(0))
     while chain.n < samples:
         chain.round(M.BATCH)
@@ -94,7 +96,7 @@ def test_step_past_a_corner_can_fail(corridor):
     free space) lose a shrinking share of their mass to failure: successors whose segment from the
     state cuts the wall fail."""
     ws, _ = corridor
-    automaton = Automaton(np.array([[0, 1], [1, 1]]), 0, np.array([False, True]), np.array([False, False]))
+    automaton = RegionAutomaton(np.array([[0, 1], [1, 1]]), 0, np.array([False, True]), np.array([False, False]))
     chain = M._Chain(ws, automaton, np.random.default_rng(0))
     while chain.n < 1000:
         chain.round(M.BATCH)

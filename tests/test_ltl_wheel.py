@@ -49,7 +49,7 @@ def test_wheel_contains_grammar_and_installed_copy_uses_it(tmp_path):
         "grammar = importlib.resources.files('bmdp_mc.grammars').joinpath('cosafe_ltl.lark')\n"
         "print(ltl.__file__); print(grammar)\n"
         "print(ltl.to_dfa('(!p9 U (p1|p3)) & (!p9 U (p2|p4)) & (!p9 U (p5|p6|p7|p8)) & F p9').num_states)\n"
-        "from bmdp_mc.mainjob import DEFAULT_WORKSPACE; from bmdp_mc.workspace import load_workspace\n"
+        "from bmdp_mc.experiment import DEFAULT_WORKSPACE; from bmdp_mc.workspace import load_workspace\n"
         "print(DEFAULT_WORKSPACE); print(load_workspace(DEFAULT_WORKSPACE).name)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}

@@ -8,7 +8,7 @@ import pytest
 
 from bmdp_mc.abstraction import build
 from bmdp_mc.cli import main
-from bmdp_mc.mainjob import format_table, run_main_job
+from bmdp_mc.experiment import format_table, run_main_job
 
 CORRIDOR = "models/workspaces/corridor.json"
 SPECS = {"reach": "F goal"}
@@ -97,7 +97,7 @@ def test_cli_errors(abstraction_file, tmp_path, capsys):
 
 
 def test_run_cli_json(tmp_path, capsys, monkeypatch):
-    import bmdp_mc.mainjob as mj
+    import bmdp_mc.experiment as mj
 
     monkeypatch.setattr(mj, "SPECS", SPECS)  # the corridor has no warehouse regions
     assert main(["run", "--workspace", CORRIDOR, "--runs", "5", "--out", str(tmp_path), "--density", "200",

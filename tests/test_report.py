@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from bmdp_mc.cli import main  # noqa: E402
-from bmdp_mc.mainjob import run_main_job  # noqa: E402
+from bmdp_mc.experiment import run_main_job  # noqa: E402
 
 CORRIDOR = "models/workspaces/corridor.json"
 SPECS = {"reach": "F goal", "twice": "F (goal & X F !goal)"}

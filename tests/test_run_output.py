@@ -27,7 +27,7 @@ ARGS = ["--workspace", CORRIDOR, "--runs", "3", "--density", "200", "--triangles
 @pytest.fixture
 def corridor_specs(monkeypatch):
     pytest.importorskip("matplotlib")
-    import bmdp_mc.mainjob as mj
+    import bmdp_mc.experiment as mj
 
     monkeypatch.setattr(mj, "SPECS", SPECS)  # the corridor has no warehouse regions
 
@@ -122,7 +122,7 @@ def test_format_duration():
 
 
 def test_bundled_warehouse_is_the_repositorys_and_is_the_default(tmp_path, monkeypatch):
-    from bmdp_mc.mainjob import DEFAULT_WORKSPACE
+    from bmdp_mc.experiment import DEFAULT_WORKSPACE
 
     path = bundled_path("warehouse.json")
     assert path.is_file() and path.read_bytes() == (ROOT / "models" / "warehouse.json").read_bytes()
@@ -136,7 +136,7 @@ def test_bundled_warehouse_is_the_repositorys_and_is_the_default(tmp_path, monke
 
 def test_default_workspace_from_another_directory_in_a_fresh_process(tmp_path):
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
-    code = "from bmdp_mc.mainjob import DEFAULT_WORKSPACE as W; from bmdp_mc.workspace import load_workspace as L; " \
+    code = "from bmdp_mc.experiment import DEFAULT_WORKSPACE as W; from bmdp_mc.workspace import load_workspace as L; " \
            "print(L(W).name, W.is_absolute())"
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -165,7 +165,8 @@ def test_package_build_ships_the_warehouse(tmp_path):
 
 
 def test_summary_of_baseline_rows_and_probabilities_never_rounded_to_0_or_1(tmp_path):
-    from bmdp_mc.mainjob import Row, format_probability, format_summary
+    from bmdp_mc.experiment import format_probability, format_summary
+    from bmdp_mc.methods import Row
     from bmdp_mc.report import render_report
 
     rows = [

@@ -11,8 +11,9 @@ import pytest
 from bmdp_mc.abstraction import build
 from bmdp_mc.errors import BmdpError
 from bmdp_mc.ltl import to_dfa
-from bmdp_mc.planning import letter_valuations, plan
-from bmdp_mc.simulation import (STATUS, Automaton, Geometry, HybridController, simulate, simulate_closed_loop,
+from bmdp_mc.planning import plan
+from bmdp_mc.region_automaton import RegionAutomaton, letter_valuations
+from bmdp_mc.simulation import (STATUS, Geometry, HybridController, simulate, simulate_closed_loop,
                                 wilson)
 from bmdp_mc.triangulation import triangulate
 from bmdp_mc.workspace import parse_workspace
@@ -44,7 +45,7 @@ def _automaton(ws, spec):
     rej = np.zeros(dfa.num_states, dtype=bool)
     if dfa.rejecting_sink is not None:
         rej[dfa.rejecting_sink] = True
-    return Automaton(table, dfa.initial, acc, rej)
+    return RegionAutomaton(table, dfa.initial, acc, rej)
 
 
 def _constant(u):
@@ -153,7 +154,7 @@ def test_rejected_runs():
     ws = _strip(width=1.0)
     geo = Geometry(ws, triangulate(ws))
     # state 1 (entered on the goal letter) can never accept: every run is rejected on entering the goal
-    bad = Automaton(np.array([[0, 1], [1, 1]]), 0, np.array([False, False]), np.array([False, True]))
+    bad = RegionAutomaton(np.array([[0, 1], [1, 1]]), 0, np.array([False, False]), np.array([False, True]))
     out = simulate_closed_loop(geo, _constant((1.0, 0.0)), bad, ws.start, runs=5, seed=0)
     assert out.summary()["failures"]["rejected"] == 5
     assert out.time.max() == pytest.approx(5.0, abs=0.05)

@@ -25,9 +25,11 @@ from bmdp_mc.baselines.smr import (
     simulate_smr,
 )
 from bmdp_mc.ltl import to_dfa
-from bmdp_mc.simulation import Automaton, Geometry, simulate_closed_loop
+from bmdp_mc.region_automaton import RegionAutomaton
+from bmdp_mc.simulation import Geometry, simulate_closed_loop
 from bmdp_mc.triangulation import triangulate
-from bmdp_mc.mainjob import Context, run_main_job
+from bmdp_mc.experiment import run_main_job
+from bmdp_mc.methods import Context
 from bmdp_mc.errors import PropertyError
 from bmdp_mc.product import build_product
 from bmdp_mc.solvers import Problem, solve
@@ -186,7 +188,7 @@ def test_failure_next_to_a_corridor_wall_matches_a_monte_carlo_of_the_sde(corrid
     assert (x[1] < 0.03) if state == "wall" else (max(x) < 0.1)
     N = 60_000
     geometry = Geometry(corridor, triangulate(corridor))
-    never = Automaton(np.zeros((1, 2), dtype=np.int64), 0, np.array([False]), np.array([False]))
+    never = RegionAutomaton(np.zeros((1, 2), dtype=np.int64), 0, np.array([False]), np.array([False]))
     rng = np.random.default_rng(11)
     for a in range(len(DIRECTIONS)):
         u = np.array([math.cos(a * math.pi / 4), math.sin(a * math.pi / 4)])
@@ -334,11 +336,11 @@ def test_main_job_table_and_json_have_the_smr_rows(tmp_path):
 
 
 def test_with_smr_flag_selects_these_rows():
-    from bmdp_mc import mainjob
+    from bmdp_mc import experiment
     from bmdp_mc.cli import build_parser
 
     assert build_parser().parse_args(["run", "--with-smr"]).with_smr
-    assert mainjob._method("smr") is main_job_rows
+    assert experiment.method_rows("smr") is main_job_rows
 
 
 # ---------------------------------------------------------------------------------------- errors

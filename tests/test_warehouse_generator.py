@@ -12,7 +12,7 @@ from shapely.geometry import box
 from bmdp_mc.cli import main
 from bmdp_mc.errors import UsageError
 from bmdp_mc.ltl import parse
-from bmdp_mc.mainjob import SPECS
+from bmdp_mc.experiment import SPECS
 from bmdp_mc.warehouse import MIN_SIZE, shelves, warehouse
 from bmdp_mc.workspace import load_workspace, parse_workspace
 

@@ -8,14 +8,13 @@ nodes themselves as integer lattice indices (``chain_lattice``: the first node's
 node's step from the one before, which compresses to almost nothing; nodes are the lattice points
 ``origin + h (i, j)`` of the build options, recomputed bitwise on loading). Members that compress
 are deflated, the others (the interval bounds: full-precision floats) stored
-(:func:`~bmdp_mc.npzfile.write_members`). Loading never executes code from the file; a file of
+(:func:`~bmdp_mc.npzfile.write_archive`). Loading never executes code from the file; a file of
 another format version, or missing or inconsistent members, raises
 :class:`~bmdp_mc.errors.AbstractionFileError`.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ import numpy as np
 from ..atomic import atomic_path
 from ..errors import AbstractionFileError, BmdpError
 from ..imdp import IMDP
-from ..npzfile import read_members, typed_meta, write_members
+from ..npzfile import read_members, typed_meta, write_archive
 from ..triangulation import Triangulation
 from ..workspace import Workspace
 from .build import CONSTRUCTION
@@ -105,11 +104,7 @@ def save(abstraction: Abstraction, path: str | Path) -> None:
         "state_first": a.states.first,
     }
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        write_members(f, {
-            "format": np.array(FORMAT),
-            "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
-            **arrays,
-        })
+        write_archive(f, fmt=FORMAT, meta=meta, arrays=arrays)
 
 
 def load(path: str | Path) -> Abstraction:

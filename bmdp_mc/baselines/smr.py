@@ -75,19 +75,17 @@ from scipy.spatial import cKDTree
 from scipy.special import log_ndtr, ndtr, ndtri_exp
 
 from ..abstraction.build import DEFAULT_DENSITY
-from ..errors import BmdpError, PropertyError
+from ..errors import BmdpError
 from ..imdp import IMDP
-from ..ltl import to_dfa
-from ..mainjob import Context, Row
-from ..planning import letter_valuations
+from ..methods import Context, Row
 from ..progress import activity, progress_bar
-from ..simulation import Automaton, Geometry, Outcome, simulate_closed_loop
+from ..region_automaton import RegionAutomaton, region_automaton
+from ..simulation import Geometry, Outcome, simulate_closed_loop
 from ..solvers import IVI, Problem, solve
 from ..triangulation import Triangulation, triangulate
 from ..workspace import Workspace, load_workspace
 
 __all__ = [
-    "DEFAULT_DENSITY",
     "DEFAULT_SAMPLES",
     "HOLD",
     "DIRECTIONS",
@@ -368,7 +366,7 @@ class SmrPlan:
     action: np.ndarray
     initial: tuple[int, int]
     product_states: int
-    automaton: Automaton
+    automaton: RegionAutomaton
     seconds: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -385,19 +383,10 @@ class SmrPlan:
 def plan_smr(roadmap: Roadmap, spec: str) -> SmrPlan:
     """The maximal-probability SMR policy of the co-safe LTL ``spec`` over the workspace's regions."""
     t0 = time.perf_counter()
-    names = tuple(roadmap.workspace.region_names)
-    dfa = to_dfa(spec)
-    unknown = [p for p in dfa.propositions if p not in names]
-    if unknown:
-        raise PropertyError(
-            f"spec uses atom {unknown[0]!r} which names no region; the regions are: {', '.join(names) or 'none'}"
-        )
-    table = np.asarray(dfa.table(letter_valuations(names, dfa.propositions)), dtype=np.int64)
+    dfa, automaton = region_automaton(spec, roadmap.workspace.region_names)
+    table, accepting, dead = automaton.table, automaton.accepting, automaton.rejecting
     Z = len(table)
-    accepting = np.zeros(Z, dtype=bool)
-    accepting[sorted(dfa.accepting)] = True
-    components, dead = _components(table, accepting)
-    automaton = Automaton(table, int(dfa.initial), accepting, dead)
+    components = _components(table, accepting)
     t1 = time.perf_counter()
 
     n = roadmap.num_points
@@ -428,9 +417,9 @@ def plan_smr(roadmap: Roadmap, spec: str) -> SmrPlan:
     return SmrPlan(spec, roadmap, values, action, initial, reached, automaton, seconds)
 
 
-def _components(table: np.ndarray, accepting: np.ndarray) -> tuple[list[list[int]], np.ndarray]:
+def _components(table: np.ndarray, accepting: np.ndarray) -> list[list[int]]:
     """The DFA's strongly connected components (accepting states absorbing) ordered so that every
-    component comes after those it can move to, and the (Z,) mask of states that cannot accept."""
+    component comes after those it can move to."""
     Z, L = table.shape
     src = np.repeat(np.arange(Z), L)
     dst = table.ravel()
@@ -451,10 +440,7 @@ def _components(table: np.ndarray, accepting: np.ndarray) -> tuple[list[list[int
     for c in range(count):
         if c not in done:
             visit(c)
-    live = accepting.copy()
-    for c in order:  # successors first, so their liveness is known
-        live[members[c]] = accepting[members[c]].any() or any(live[members[b][0]] for a, b in moves if a == c)
-    return [members[c] for c in order], ~live
+    return [members[c] for c in order]
 
 
 def _state_graph(roadmap: Roadmap) -> sp.csr_matrix:

@@ -13,13 +13,13 @@ import json
 import sys
 from pathlib import Path
 
+from ..abstraction.build import DEFAULT_DENSITY
+from ..baselines import BASELINES
 from .abstract import add_max_memory
 from .argtypes import nonnegative_int, positive_float, positive_int
 
 __all__ = ["register", "run"]
 
-#: Optional baseline methods: flag name -> module under bmdp_mc.baselines.
-BASELINES = ("smr", "imdp")
 
 
 def register(subparsers) -> None:
@@ -36,8 +36,8 @@ def register(subparsers) -> None:
     p.add_argument("--runs", type=positive_int, default=1000, metavar="N", help="simulated runs per spec (default 1000)")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="random seed of the simulations (default 0)")
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default out/)")
-    p.add_argument("--density", type=positive_float, default=750.0, metavar="D",
-                   help="chain nodes per unit area of the abstraction (default 750)")
+    p.add_argument("--density", type=positive_float, default=DEFAULT_DENSITY, metavar="D",
+                   help=f"chain nodes per unit area of the abstraction (default {DEFAULT_DENSITY:g})")
     p.add_argument("--triangles", type=positive_int, metavar="N", help="target triangle count (default: the map's)")
     p.add_argument("--jobs", type=positive_int, metavar="J", help="processes for the abstraction (default: all cores)")
     for name in BASELINES:
@@ -70,7 +70,7 @@ def _check_before_work(args: argparse.Namespace, workspace: str) -> None:
 
     from ..errors import WorkspaceError
     from ..ltl import parse
-    from ..mainjob import SPECS, cache_path
+    from ..experiment import SPECS, cache_path
     from ..workspace import load_workspace
     from .budget import check_build, default_max_memory, estimate_build
 
@@ -86,7 +86,7 @@ def _check_before_work(args: argparse.Namespace, workspace: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the main job and print its table (or JSON) and where it wrote its files."""
-    from ..mainjob import DEFAULT_WORKSPACE, format_summary, run_main_job
+    from ..experiment import DEFAULT_WORKSPACE, format_summary, run_main_job
 
     workspace = args.workspace if args.workspace is not None else str(DEFAULT_WORKSPACE)
     _check_before_work(args, workspace)

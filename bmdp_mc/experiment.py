@@ -1,9 +1,10 @@
 """The main job (``bmdp-mc run``): map -> abstraction (cached) -> phiG and phiS -> plan -> simulate ->
 a table like the paper's Table 1, its JSON, and plots.
 
-Rows come from *methods*: :func:`bmdp_rows` here; a baseline module ``bmdp_mc.baselines.<name>`` joins
+Rows come from *methods*: :func:`bmdp_rows` here; a baseline module under ``bmdp_mc.baselines`` joins
 by defining ``main_job_rows(context: Context, specs: dict[str, str]) -> list[Row]`` (selected with
-``--with-<name>``), so that every method runs on the same workspace, specs, run count and seed.
+``--with-<name>``, :data:`bmdp_mc.baselines.BASELINES`; :class:`~bmdp_mc.methods.Context` and :class:`~bmdp_mc.methods.Row` in
+:mod:`bmdp_mc.methods`), so that every method runs on the same workspace, specs, run count and seed.
 
 The abstraction is cached as ``DIR/cache/abstraction-<key>.npz``, ``key`` hashing the workspace digest,
 the build options, the abstraction file format and the version of the construction
@@ -28,15 +29,18 @@ import json
 import platform
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from .abstraction.build import DEFAULT_DENSITY
 from .atomic import atomic_path, write_text_atomic
+from .baselines import BASELINES
 from .bundled import bundled_path
 from .errors import AbstractionFileError, BmdpError
+from .methods import Context, Row
 from .plotting import FIGURE_FORMATS, image_path
 from .progress import activity
 from .workspace import Workspace, load_workspace
@@ -44,9 +48,9 @@ from .workspace import Workspace, load_workspace
 if TYPE_CHECKING:
     from .abstraction import Abstraction
 
-__all__ = ["SPECS", "DEFAULT_WORKSPACE", "COMPLETE", "Row", "Stage", "Context", "cached_abstraction", "cache_path",
-           "bmdp_rows", "run_main_job", "format_table", "format_summary", "format_range", "format_probability",
-           "versions", "FIGURES"]
+__all__ = ["SPECS", "DEFAULT_WORKSPACE", "COMPLETE", "cached_abstraction", "cache_path",
+           "bmdp_rows", "method_rows", "run_main_job", "format_table", "format_summary", "format_range", "format_probability",
+           "versions"]
 
 #: The paper's tasks.
 SPECS: dict[str, str] = {
@@ -59,72 +63,6 @@ DEFAULT_WORKSPACE: Path = bundled_path("warehouse.json")
 COMPLETE = "complete"
 #: Simulated paths drawn per spec.
 PLOTTED_PATHS = 20
-#: The figures of each spec: key in a row's ``figures`` -> file name stem after ``<spec>_``.
-FIGURES: dict[str, str] = {"route": "route", "values": "values", "trajectories": "trajectories"}
-
-
-@dataclass
-class Row:
-    """One line of the table: a method on a spec. ``extra`` holds method-specific JSON fields."""
-
-    method: str
-    spec: str
-    abstraction_seconds: float | None
-    policy_seconds: float
-    success_rate: float
-    lower: float | None
-    upper: float | None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def to_json(self) -> dict[str, Any]:
-        """The row as a flat JSON object."""
-        d = asdict(self)
-        return {**{k: v for k, v in d.items() if k != "extra"}, **d["extra"]}
-
-
-@dataclass
-class Stage:
-    """One step of the job and its wall time: ``name`` (e.g. ``phiG simulate``), ``seconds``, ``detail``."""
-
-    name: str
-    seconds: float
-    detail: str = ""
-
-    def line(self) -> str:
-        """The stage as one aligned line."""
-        return f"{self.name:<22} {self.seconds:>9.3f} s  {self.detail}".rstrip()
-
-
-@dataclass
-class Context:
-    """What every method gets: the workspace, the output directory and the run options."""
-
-    workspace: Workspace
-    out: Path
-    runs: int
-    seed: int
-    density: float
-    jobs: int | None
-    log: Callable[[str], None]
-    #: Method-specific options from the command line, e.g. ``imdp_seconds``.
-    options: dict[str, Any] = field(default_factory=dict)
-    #: Target triangle count of the abstraction (None: the map's).
-    triangles: int | None = None
-    #: Image format of the figures (``png`` or ``svg``).
-    figure_format: str = "png"
-    #: The stages done so far (:meth:`stage`).
-    stages: list[Stage] = field(default_factory=list)
-
-    def stage(self, name: str, seconds: float, detail: str = "") -> None:
-        """Record a finished stage and log its line."""
-        self.stages.append(Stage(name, seconds, detail))
-        self.log(self.stages[-1].line())
-
-    def figure(self, spec: str, kind: str) -> Path:
-        """Path of figure ``kind`` (a key of :data:`FIGURES`) of ``spec`` in the output directory."""
-        return self.out / f"{spec}_{FIGURES[kind]}.{self.figure_format}"
-
-
 def _cache_key(ws: Workspace, options: dict[str, Any]) -> str:
     from .abstraction import FORMAT
     from .abstraction.build import CONSTRUCTION
@@ -262,16 +200,14 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
     return rows
 
 
-def _method(name: str) -> Callable[[Context, dict[str, str]], list[Row]]:
+def method_rows(name: str) -> Callable[[Context, dict[str, str]], list[Row]]:
+    """The row producer of method ``name``: ``bmdp`` (:func:`bmdp_rows`) or a key of :data:`~bmdp_mc.baselines.BASELINES`
+    (imported on first use: the baselines need more than the main job does)."""
     if name == "bmdp":
         return bmdp_rows
-    try:
-        module = importlib.import_module(f"bmdp_mc.baselines.{name}")
-    except ModuleNotFoundError:
-        raise BmdpError(f"method {name!r} is not available (no module bmdp_mc.baselines.{name})") from None
-    if not hasattr(module, "main_job_rows"):
-        raise BmdpError(f"bmdp_mc.baselines.{name} has no main_job_rows(context, specs)")
-    return module.main_job_rows
+    if name not in BASELINES:
+        raise BmdpError(f"method {name!r} is not available (choose bmdp, {', '.join(BASELINES)})")
+    return importlib.import_module(BASELINES[name]).main_job_rows
 
 
 def format_table(rows: list[Row]) -> str:
@@ -359,7 +295,7 @@ def versions() -> dict[str, str]:
 
 
 def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path = "out", runs: int = 1000,
-                 seed: int = 0, density: float = 750.0, triangles: int | None = None, jobs: int | None = None,
+                 seed: int = 0, density: float = DEFAULT_DENSITY, triangles: int | None = None, jobs: int | None = None,
                  methods: tuple[str, ...] = ("bmdp",), specs: dict[str, str] | None = None,
                  options: dict[str, Any] | None = None, figure_format: str = "png",
                  command: list[str] | None = None,
@@ -381,7 +317,7 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
     ws = load_workspace(workspace)
     context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles, figure_format)
     specs = dict(SPECS if specs is None else specs)
-    producers = [_method(m) for m in methods]  # fail on an unknown method before any work
+    producers = [method_rows(m) for m in methods]  # fail on an unknown method before any work
     rows = [row for producer in producers for row in producer(context, specs)]
     write_text_atomic(out / "table.md", format_table(rows) + "\n")
     write_text_atomic(out / "results.json", json.dumps(

@@ -60,19 +60,17 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from ..errors import BmdpError, PropertyError
-from ..ltl import to_dfa
-from ..mainjob import Context, Row
-from ..planning import letter_valuations
-from ..product import _dead_states
+from ..abstraction.build import DEFAULT_DENSITY  # the paper's density: interior samples per unit area here
+from ..errors import BmdpError
+from ..methods import Context, Row
 from ..progress import activity
-from ..simulation import MAX_TIME, Automaton, Geometry, Outcome, simulate_closed_loop
+from ..region_automaton import RegionAutomaton, region_automaton
+from ..simulation import MAX_TIME, Geometry, Outcome, simulate_closed_loop
 from ..triangulation import Triangulation, triangulate
 from ..workspace import Workspace, load_workspace
 
 __all__ = [
     "DEFAULT_SECONDS",
-    "DEFAULT_DENSITY",
     "BATCH",
     "DIRECTIONS",
     "HOLD_SCALE",
@@ -89,8 +87,6 @@ __all__ = [
 
 #: Wall-clock budget of one iMDP run, seconds (the paper: four hours).
 DEFAULT_SECONDS = 60.0
-#: Interior samples per unit area at which the loop stops (the paper's density).
-DEFAULT_DENSITY = 750.0
 #: New interior samples per round.
 BATCH = 8
 #: Fixed candidate controls: unit directions at speed ``umax``, counter-clockwise from east.
@@ -126,7 +122,7 @@ class ImdpPolicy:
     value: np.ndarray
     control: np.ndarray
     boundary: int
-    automaton: Automaton
+    automaton: RegionAutomaton
     rounds: int
     stopped: str
     seconds: float
@@ -186,17 +182,7 @@ def run_imdp(
     started = time.perf_counter()
     ws = workspace if isinstance(workspace, Workspace) else load_workspace(workspace)
     _check_options(seconds, samples, density, seed)
-    names = tuple(ws.region_names)
-    dfa = to_dfa(spec)
-    unknown = [p for p in dfa.propositions if p not in names]
-    if unknown:
-        raise PropertyError(
-            f"spec uses atom {unknown[0]!r} which names no region; the regions are: {', '.join(names) or 'none'}"
-        )
-    table = np.asarray(dfa.table(letter_valuations(names, dfa.propositions)), dtype=np.int64)
-    accepting = np.zeros(dfa.num_states, dtype=bool)
-    accepting[sorted(dfa.accepting)] = True
-    automaton = Automaton(table, int(dfa.initial), accepting, _dead_states(table, accepting))
+    _, automaton = region_automaton(spec, ws.region_names)
     cap = int(math.floor(density * ws.free.area))
     if cap < BATCH:
         raise ImdpError(f"density {density:g} allows fewer than {BATCH} samples on a free area of {ws.free.area:.4g}")
@@ -233,7 +219,7 @@ class _Chain:
     boundary, one row each in insertion order), their letters, values (rows, Z) and controls (rows, Z,
     2), and the nearest-neighbour indices of all rows and of the interior rows."""
 
-    def __init__(self, ws: Workspace, automaton: Automaton, rng: np.random.Generator) -> None:
+    def __init__(self, ws: Workspace, automaton: RegionAutomaton, rng: np.random.Generator) -> None:
         self.ws, self.rng = ws, rng
         self.table = automaton.table
         self.accepting = automaton.accepting
