@@ -7,7 +7,7 @@ Table of contents (data flows one way):
 * :mod:`bmdp_mc.abstraction` -- the bounded-parameter MDP of a robot on a triangulation;
 * :mod:`bmdp_mc.imdp` -- the interval-MDP model class;
 * :mod:`bmdp_mc.product` -- interval MDP x DFA;
-* :mod:`bmdp_mc.solvers` -- interval value iteration and the Storm adapter;
+* :mod:`bmdp_mc.solvers` -- ``solve(Problem, IVI() | Storm())``: interval value iteration and the Storm adapter;
 * :mod:`bmdp_mc.checking` -- ``check(path, prop)`` on model files;
 * :mod:`bmdp_mc.planning`, :mod:`bmdp_mc.simulation` -- policies for robots and their closed-loop runs;
 * :mod:`bmdp_mc.io` -- exports and readers of PRISM, DRN, UMB and bmdp-tool formats.
