@@ -43,6 +43,8 @@ def test_wheel_contains_grammar_and_installed_copy_uses_it(tmp_path):
         archive.extractall(tmp_path / "site")
     assert shipped == (ROOT / "grammars" / "cosafe_ltl.lark").read_bytes()
     assert "bmdp_mc/models/warehouse.json" in names
+    packages = {p.relative_to(src).as_posix() for p in (src / "bmdp_mc").rglob("__init__.py")}
+    assert packages <= set(names), sorted(packages - set(names))  # every subpackage ships
 
     probe = (
         "import importlib.resources, bmdp_mc.ltl as ltl\n"
