@@ -366,7 +366,7 @@ def _check_probability(model: IMDP, prop: Property, engine: str, constants, labe
                        relative: bool) -> Result:
     solved, target, constraint, product, dual = _reachability_problem(model, prop, constants, labels)
     # the dual of G, W, R: 1 - P[the negated until], the controller's and nature's optimisation reversed
-    controller = Controller.MAX if prop.maximize != dual else Controller.MIN
+    controller = Controller.of(prop.maximize != dual)
     if prop.temporal == "X":
         problem = Problem.next(solved, target, controller=controller)
     else:
@@ -393,7 +393,7 @@ def _check_reward(model: IMDP, prop: Property, engine: str, constants, labels, p
     elif prop.kind == "ltl_reward":
         product = _product(model, prop, labels)
         model, target, rewards = product.imdp, product.accepting, _product_rewards(product, rewards)
-    controller = Controller.MAX if prop.maximize else Controller.MIN
+    controller = Controller.of(prop.maximize)
     if prop.steps is None:
         problem = Problem.reward(model, rewards, target, controller=controller)
     else:

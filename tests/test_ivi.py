@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bmdp_mc import IMDP
-from bmdp_mc.solvers import IVI, Problem, Solution, solve, solve_natures
+from bmdp_mc.solvers import IVI, Controller, Problem, Solution, solve, solve_natures
 from bmdp_mc.solvers import _kernels
 from bmdp_mc.solvers._random import random_imdp
 
@@ -221,7 +221,8 @@ def test_policy_attains_where_naive_argmax_loops(index, nature):
     assert naive_value < sol.values[0] - 0.1  # the first choice loops
     attained = oracle_values(fix_policy(model, sol.policy), goal, nature=nature)[0]
     assert attained == pytest.approx(sol.values[0], abs=1e-9)
-    again = solve(Problem.reach(fix_policy(model, sol.policy), goal, nature=nature), IVI(precision=1e-14, relative=False))
+    again = solve(Problem.reach(fix_policy(model, sol.policy), goal, nature=nature),
+                  IVI(precision=1e-14, relative=False))
     assert again.values[0] == pytest.approx(sol.values[0], abs=1e-9)
 
 
@@ -269,7 +270,8 @@ def test_point_mdp_matches_linear_solve():
 def test_unbounded_against_vertex_oracle(maximize, nature):
     for m in small_models(25, seed=11 + maximize + 2 * (nature == "max")):
         goal = m.labels["goal"]
-        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=1e-13, relative=False))
+        sol = solve(Problem.reach(m, goal, controller=Controller.of(maximize), nature=nature),
+                    IVI(precision=1e-13, relative=False))
         ref = oracle_values(m, goal, maximize=maximize, nature=nature)
         assert np.abs(sol.values - ref).max() < 1e-6, (m.to_dict(), sol.values, ref)
         assert sol.converged
@@ -281,11 +283,13 @@ def test_until_and_bounded_against_vertex_oracle(maximize, nature):
     for m in small_models(15, seed=21 + maximize + 2 * (nature == "max")):
         goal = m.labels["goal"]
         c = rng.random(m.num_states) < 0.7
-        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", constraint=c, nature=nature), IVI(precision=1e-13, relative=False))
+        sol = solve(Problem.reach(m, goal, controller=Controller.of(maximize), constraint=c, nature=nature),
+                    IVI(precision=1e-13, relative=False))
         ref = oracle_values(m, goal, constraint=c, maximize=maximize, nature=nature)
         assert np.abs(sol.values - ref).max() < 1e-6
         for k in (1, 3, 8):
-            sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", constraint=c, steps=k, nature=nature))
+            problem = Problem.reach(m, goal, controller=Controller.of(maximize), constraint=c, steps=k, nature=nature)
+            sol = solve(problem)
             ref = oracle_values(m, goal, constraint=c, steps=k, maximize=maximize, nature=nature)
             assert np.abs(sol.values - ref).max() < 1e-12
             assert sol.iterations <= k
@@ -295,7 +299,8 @@ def test_until_and_bounded_against_vertex_oracle(maximize, nature):
 def test_policies_attain_the_value(maximize, nature):
     for m in small_models(20, seed=31 + maximize + 2 * (nature == "max"), zero_fraction=0.5):
         goal = m.labels["goal"]
-        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=1e-13, relative=False))
+        sol = solve(Problem.reach(m, goal, controller=Controller.of(maximize), nature=nature),
+                    IVI(precision=1e-13, relative=False))
         assert ((sol.policy >= 0) & (sol.policy < np.diff(m.choice_offsets))).all()
         attained = oracle_values(fix_policy(m, sol.policy), goal, maximize=maximize, nature=nature)
         assert np.abs(attained - sol.values).max() < 1e-6, (m.to_dict(), sol.policy, sol.values, attained)
@@ -339,7 +344,8 @@ def test_numpy_and_compiled_paths_agree(monkeypatch):
             goal = m.labels["goal"]
             for maximize, nature in COMBOS:
                 for steps in (None, 7):
-                    s = solve(Problem.reach(m, goal, controller="max" if maximize else "min", steps=steps, nature=nature), IVI(precision=1e-12, relative=False))
+                    s = solve(Problem.reach(m, goal, controller=Controller.of(maximize), steps=steps, nature=nature),
+                              IVI(precision=1e-12, relative=False))
                     out.append((s.values, s.policy))
                     if steps is None and m.num_states < 20:
                         attained = oracle_values(fix_policy(m, s.policy), goal, maximize=maximize, nature=nature)
@@ -391,7 +397,8 @@ def test_certified_error_bound(maximize, nature):
         goal = m.labels["goal"]
         exact = long_double_values(m, goal, maximize=maximize, nature=nature)
         for precision, relative in ((1e-4, False), (1e-6, False), (1e-3, True), (1e-6, True)):
-            sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=precision, relative=relative))
+            sol = solve(Problem.reach(m, goal, controller=Controller.of(maximize), nature=nature),
+                        IVI(precision=precision, relative=relative))
             assert sol.converged and (sol.precision, sol.relative) == (precision, relative)
             assert np.all(sol.below <= exact + 1e-13) and np.all(exact <= sol.above + 1e-13)
             err = np.abs(sol.values - exact)
@@ -402,7 +409,8 @@ def test_certified_error_bound(maximize, nature):
             assert np.all(err <= allowed + 1e-13)
     for m in small_models(10, seed=51):
         goal = m.labels["goal"]
-        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(precision=1e-8, relative=False))
+        sol = solve(Problem.reach(m, goal, controller=Controller.of(maximize), nature=nature),
+                    IVI(precision=1e-8, relative=False))
         ref = oracle_values(m, goal, maximize=maximize, nature=nature)
         assert sol.error_bound <= 1e-8
         assert np.all(np.abs(ref - sol.values) <= sol.error_bound + 1e-9)
@@ -422,7 +430,8 @@ def test_laws_on_random_models_with_zero_lower_bounds():
     for seed in range(6):
         m = random_imdp(150, choices=3, successors=3, zero_fraction=0.3, exits=0.2 * (seed % 2), seed=seed)
         goal = m.labels["goal"]
-        sols = {(mx, nat): solve(Problem.reach(m, goal, controller="max" if mx else "min", nature=nat), IVI(precision=1e-12, relative=False))
+        sols = {(mx, nat): solve(Problem.reach(m, goal, controller=Controller.of(mx), nature=nat),
+                                 IVI(precision=1e-12, relative=False))
                 for mx, nat in COMBOS}
         for mx in (True, False):
             low, high = sols[mx, "min"].values, sols[mx, "max"].values
@@ -475,7 +484,7 @@ def test_below_only_is_a_sound_lower_bound(maximize, nature):
         m = random_imdp(400, choices=3, successors=2, exits=0.1, zero_fraction=0.3, seed=seed)
         goal = m.labels["goal"]
         exact = long_double_values(m, goal, maximize=maximize, nature=nature)
-        sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", nature=nature), IVI(certify="below"))
+        sol = solve(Problem.reach(m, goal, controller=Controller.of(maximize), nature=nature), IVI(certify="below"))
         assert sol.converged and np.array_equal(sol.values, sol.below)
         assert np.all(sol.values <= exact + 1e-15)
         assert np.all(exact - sol.values <= 1e-6 * exact + 1e-15)  # far inside: the threshold is 1e-10

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bmdp_mc.solvers import IVI, Problem, solve
+from bmdp_mc.solvers import IVI, Controller, Problem, solve
 from bmdp_mc.solvers import _kernels
 from bmdp_mc.solvers._random import random_imdp
 
@@ -74,7 +74,8 @@ def test_unbounded_graph_preserving(maximize, nature):
         goal = m.labels["goal"]
         for formula, constraint in (('[F "goal"]', None), ('["c" U "goal"]', c)):
             ref = storm_values(sm, formula, maximize, nature)
-            sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", constraint=constraint, nature=nature), IVI(precision=PRECISION, relative=False))
+            problem = Problem.reach(m, goal, controller=Controller.of(maximize), constraint=constraint, nature=nature)
+            sol = solve(problem, IVI(precision=PRECISION, relative=False))
             assert np.abs(sol.values - ref).max() <= 1e-6, formula
 
 
@@ -88,7 +89,9 @@ def test_bounded_with_zero_lower_bounds(maximize, nature):
         for k in (1, 4, 25):
             for formula, constraint in ((f'[F<={k} "goal"]', None), (f'["c" U<={k} "goal"]', c)):
                 ref = storm_values(sm, formula, maximize, nature)
-                sol = solve(Problem.reach(m, goal, controller="max" if maximize else "min", constraint=constraint, steps=k, nature=nature))
+                problem = Problem.reach(m, goal, controller=Controller.of(maximize), constraint=constraint, steps=k,
+                                        nature=nature)
+                sol = solve(problem)
                 assert np.abs(sol.values - ref).max() <= 1e-9, formula
 
 
@@ -110,6 +113,7 @@ def test_larger_model_with_many_iterations(compiled, monkeypatch):
     sm = storm_model(m, {"goal": m.labels["goal"]})
     for maximize, nature in COMBOS:
         ref = storm_values(sm, '[F "goal"]', maximize, nature)
-        sol = solve(Problem.reach(m, m.labels["goal"], controller="max" if maximize else "min", nature=nature), IVI(precision=PRECISION, relative=False))
+        sol = solve(Problem.reach(m, m.labels["goal"], controller=Controller.of(maximize), nature=nature),
+                    IVI(precision=PRECISION, relative=False))
         assert sol.iterations > 20
         assert np.abs(sol.values - ref).max() <= 1e-6

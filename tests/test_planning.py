@@ -76,7 +76,8 @@ def test_range_ends_are_sound_bounds_with_their_errors(corridor_plan):
     assert np.all(p.hybrid.policy("pessimistic").lower <= pess.above)
     assert np.all(p.hybrid.policy("optimistic").upper >= opt.below)
     r = p.hybrid.policy("pessimistic")
-    fixed = solve(Problem.reach(restrict(m, np.where(r.choice >= 0, r.choice, 0)), upper, nature="max"), IVI(precision=1e-9))
+    fixed = solve(Problem.reach(restrict(m, np.where(r.choice >= 0, r.choice, 0)), upper, nature="max"),
+                  IVI(precision=1e-9))
     assert fixed.converged and np.all(r.upper >= fixed.below)
     assert p.pessimistic["lower"] > 0.5 and p.pessimistic["lower"] >= pess.below[s0] * (1 - 1e-6)
     # a lower end's certified width reaches the value (the pessimistic one's: within the precision here)

@@ -9,7 +9,7 @@ import pytest
 from bmdp_mc.imdp import IMDP
 from bmdp_mc.checking import check_model
 from bmdp_mc.product import build_product, product_for_formula
-from bmdp_mc.solvers import FALLBACK_STEPS, Problem, Storm, compare, solve, solve_natures
+from bmdp_mc.solvers import FALLBACK_STEPS, Controller, Problem, Storm, compare, solve, solve_natures
 
 from test_product import FIG2, FIG2_TEXT, Z0, Z_FAIL, random_formula, random_imdp
 
@@ -71,7 +71,7 @@ def storm_ltl(model: IMDP, formula: str, *, maximize: bool) -> float:
 
 
 def native_value(product, *, maximize: bool) -> float:
-    sol = solve(Problem.reach(product.imdp, product.accepting, controller="max" if maximize else "min"))
+    sol = solve(Problem.reach(product.imdp, product.accepting, controller=Controller.of(maximize)))
     return float(sol.values[product.initial])
 
 
@@ -110,7 +110,7 @@ def test_interval_product_equals_storm_on_product(seed, maximize):
     rng = np.random.default_rng(100 + seed)
     model = random_imdp(rng, 12, density=0.25, sinks=0.15)
     product = build_product(model, FIG2) if seed % 2 else product_for_formula(model, f"F ({random_formula(rng)})")
-    problem = Problem.reach(product.imdp, product.accepting, controller="max" if maximize else "min")
+    problem = Problem.reach(product.imdp, product.accepting, controller=Controller.of(maximize))
     low, high = solve_natures(problem)
     storm_low, storm_high = (s.values for s in solve_natures(problem, Storm()))
     assert np.max(np.abs(low.values - storm_low)) <= 1e-6

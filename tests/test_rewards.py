@@ -12,7 +12,7 @@ import bmdp_mc
 from bmdp_mc.errors import PropertyError
 from bmdp_mc.imdp import IMDP, Rewards
 from bmdp_mc.solvers._random import random_imdp
-from bmdp_mc.solvers import Problem, Storm, compare, solve, solve_natures
+from bmdp_mc.solvers import Controller, Problem, Storm, compare, solve, solve_natures
 from bmdp_mc.solvers.storm import absorbing_targets
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "models" / "examples"
@@ -121,9 +121,10 @@ def test_random_graph_preserving_rewards_match_storm(seed, maximize):
     model = random_imdp(40, choices=3, successors=3, goal_fraction=0.1, trap_fraction=0.05 * (seed % 3), seed=seed)
     rewards = _random_rewards(model, rng)
     target = model.labels["goal"]
-    low, high = solve_natures(Problem.reward(model, rewards, target, controller="max" if maximize else "min"))
+    low, high = solve_natures(Problem.reward(model, rewards, target, controller=Controller.of(maximize)))
     assert np.all(low.values <= high.values + 1e-9)
-    compared = compare(Problem.reward(model, rewards, target, controller="max" if maximize else "min"), given=(low.values, high.values))
+    compared = compare(Problem.reward(model, rewards, target, controller=Controller.of(maximize)),
+                       given=(low.values, high.values))
     assert compared.max_abs_diff <= 1e-6, compared.comparison
     if maximize or compared.comparison == "unbounded":
         assert compared.comparison == "unbounded"
@@ -140,10 +141,11 @@ def test_random_models_exercise_infinite_values_and_storm_unbounded():
         model = random_imdp(40, choices=3, successors=3, goal_fraction=0.1, trap_fraction=0.05 * (seed % 3), seed=seed)
         rewards = _random_rewards(model, rng)
         for maximize in (True, False):
-            low, high = solve_natures(Problem.reward(model, rewards, model.labels["goal"], controller="max" if maximize else "min"))
+            problem = Problem.reward(model, rewards, model.labels["goal"], controller=Controller.of(maximize))
+            low, high = solve_natures(problem)
             kinds |= {(maximize, "inf", bool(np.isinf(v.values).any())) for v in (low, high)}
             kinds |= {(maximize, "finite", bool(np.isfinite(v.values[~model.labels["goal"]]).any())) for v in (low, high)}
-            unbounded += compare(Problem.reward(model, rewards, model.labels["goal"], controller="max" if maximize else "min")).comparison == "unbounded"
+            unbounded += compare(problem).comparison == "unbounded"
     for maximize in (True, False):
         assert (maximize, "inf", True) in kinds and (maximize, "finite", True) in kinds
     assert unbounded >= 10
@@ -155,7 +157,7 @@ def test_random_cumulative_rewards_match_storm(seed):
     model = random_imdp(30, choices=3, successors=3, zero_fraction=0.3, seed=100 + seed)
     rewards = _random_rewards(model, rng)
     for maximize in (True, False):
-        problem = Problem.cumulative(model, rewards, 7, controller="max" if maximize else "min")
+        problem = Problem.cumulative(model, rewards, 7, controller=Controller.of(maximize))
         low, high = solve_natures(problem)
         s_low, s_high = (s.values for s in solve_natures(problem, Storm(policy=False)))
         assert np.max(np.abs(low.values - s_low)) <= 1e-9 and np.max(np.abs(high.values - s_high)) <= 1e-9
@@ -277,9 +279,9 @@ def test_zero_lower_bound_rewards_match_the_vertex_oracle(seed):
     assert np.allclose(both_max.values[finite], expected_max[finite], atol=1e-7)
     # the game resolutions lie between the cooperative ones, and agree with Storm on F<=k-style bounds
     for maximize in (True, False):
-        low, high = solve_natures(Problem.reward(model, rewards, target, controller="max" if maximize else "min"))
+        low, high = solve_natures(Problem.reward(model, rewards, target, controller=Controller.of(maximize)))
         assert np.all(both_min.values <= low.values + 1e-9) and np.all(high.values <= both_max.values + 1e-9)
-        compared = compare(Problem.reward(model, rewards, target, controller="max" if maximize else "min"))
+        compared = compare(Problem.reward(model, rewards, target, controller=Controller.of(maximize)))
         assert compared.comparison == "bounded k=100" and compared.max_abs_diff <= 1e-6
 
 
@@ -333,7 +335,7 @@ def test_zero_lower_bound_games_match_strategy_enumeration(seed):
         values[False].append(_oracle(chain, rc[list(strategy)], target, minimise=False))
     expected = {True: np.max(values[True], axis=0), False: np.min(values[False], axis=0)}
     for maximize, nature in ((True, "min"), (False, "max")):
-        got = solve(Problem.reward(model, rewards, target, controller="max" if maximize else "min", nature=nature)).values
+        got = solve(Problem.reward(model, rewards, target, controller=Controller.of(maximize), nature=nature)).values
         assert np.array_equal(np.isinf(got), np.isinf(expected[maximize])), (maximize, got, expected[maximize])
         finite = np.isfinite(expected[maximize])
         assert np.allclose(got[finite], expected[maximize][finite], atol=1e-7), (maximize, got, expected[maximize])

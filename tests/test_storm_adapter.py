@@ -6,7 +6,7 @@ import pytest
 from bmdp_mc import IMDP
 from bmdp_mc.checking import check_model
 from bmdp_mc.io.stormpy_models import from_storm
-from bmdp_mc.solvers import Problem, Storm, StormUnsupportedError, compare, solve, solve_natures
+from bmdp_mc.solvers import Controller, Problem, Storm, StormUnsupportedError, compare, solve, solve_natures
 from bmdp_mc.solvers.storm import to_storm
 
 pytest.importorskip("stormpy")
@@ -86,7 +86,8 @@ def test_zero_lower_bound_random_models_compare_bounded(seed, n, maximize):
     assert result.max_abs_diff <= 1e-6
     # the values reported are the unbounded ones; the bounded ones compared cannot exceed them
     goal, safe = model.labels["goal"], model.labels["safe"]
-    low, high = solve_natures(Problem.reach(model, goal, controller="max" if maximize else "min", constraint=safe, steps=100))
+    bounded = Problem.reach(model, goal, controller=Controller.of(maximize), constraint=safe, steps=100)
+    low, high = solve_natures(bounded)
     assert result.storm_lower == pytest.approx(low.values[model.initial], abs=1e-6)
     assert np.all(low.values <= result.lower_values + 1e-9) and np.all(high.values <= result.upper_values + 1e-9)
 

@@ -8,6 +8,7 @@ expected rewards, ``C<=k`` on the model with absorbing, reward-free targets) wit
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -67,7 +68,7 @@ def compare(problem: Problem, native: IVI = IVI(), storm: Storm = Storm(), *,
     ``given`` may pass the native (pessimistic, optimistic) values of the problem itself, reused when the
     problem itself is compared.
     """
-    storm = Storm(precision=storm.precision, relative=storm.relative, policy=False)
+    storm = dataclasses.replace(storm, policy=False)  # the values are compared, not the schedulers
     if problem.is_reward:
         return _compare_rewards(problem, native, storm, fallback_steps, given)
     steps = problem.steps

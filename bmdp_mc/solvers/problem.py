@@ -28,6 +28,11 @@ class Controller(Enum):
     MAX = "max"
     MIN = "min"
 
+    @classmethod
+    def of(cls, maximize: bool) -> "Controller":
+        """``MAX`` when ``maximize``, else ``MIN``."""
+        return cls.MAX if maximize else cls.MIN
+
 
 class Nature(Enum):
     """How nature resolves the intervals: ``PESSIMISTIC`` minimises the value (probability or reward),
