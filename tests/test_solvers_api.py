@@ -15,15 +15,9 @@ from bmdp_mc.solvers import (IVI, Controller, Kind, Nature, Problem, Solution, S
 
 
 def example() -> IMDP:
-    """``s0 -a-> {[0,0.6]: goal, [0.4,1]: s0}``, ``s0 -b-> {[0.3,0.5]: goal, [0.5,0.7]: trap}``."""
-    return IMDP.from_dict(
-        {
-            0: {"a": {1: (0.0, 0.6), 0: (0.4, 1.0)}, "b": {1: (0.3, 0.5), 2: (0.5, 0.7)}},
-            1: {"stay": {1: 1.0}},
-            2: {"stay": {2: 1.0}},
-        },
-        labels={"goal": [1], "trap": [2]},
-    )
+    """``s0 -go-> {[0, 0.6]: goal, [0.4, 1]: trap}``: not graph-preserving (a zero lower bound)."""
+    chain = {0: {"go": {1: (0.0, 0.6), 2: (0.4, 1.0)}}, 1: {"s": {1: 1.0}}, 2: {"s": {2: 1.0}}}
+    return IMDP.from_dict(chain, labels={"goal": [1], "trap": [2]})
 
 
 def test_problem_takes_enums_or_their_values():
@@ -76,7 +70,7 @@ def test_solve_natures_is_both_solves():
     low, high = solve_natures(problem)
     alone = solve(problem.replace(nature="max"))
     assert isinstance(low, Solution) and np.array_equal(high.values, alone.values)
-    assert low.values[0] == pytest.approx(0.3, abs=1e-9) and high.values[0] == pytest.approx(1.0, abs=1e-6)
+    assert low.values[0] == 0.0 and high.values[0] == pytest.approx(0.6, abs=1e-9)
     assert np.all(low.below <= low.values) and np.all(low.values <= low.above)
 
 
