@@ -8,7 +8,7 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
   optimal pessimistic value, its upper value comes from evaluating the fixed policy with nature
   maximising (the product restricted to the chosen choice at every state, solved again).
 * **Precision.** Every end of a range is a sound bound. A lower end is value iteration from below
-  (:func:`~bmdp_mc.solvers.ivi.solve_reachability` with ``certify="below"``), always below the exact
+  (:class:`~bmdp_mc.solvers.IVI` with ``certify="below"``), always below the exact
   value; for the pessimistic policy its distance to it is certified by the greedy pair's exact value (a
   sparse LU factorisation), for the optimistic one not (``certify="lower"``). An upper end is the upper
   end of a bracket certified to 1e-6 relative by the solver's optimistic try or interval iteration
@@ -20,15 +20,15 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
 * The **start** point (default: the workspace's) gives its triangle ``q0`` and the initial product
   state ``(q0, delta(z0, L(q0)))``.
 
-The DFA reads the region of each triangle entered; letter ``0`` is "no region", letter ``k`` is
-region ``k - 1`` of the workspace (regions do not overlap, so every triangle has one letter).
+The DFA reads the region of each triangle entered (:mod:`bmdp_mc.region_automaton`: letter ``0`` is "no
+region", letter ``k`` is region ``k - 1`` of the workspace).
 
 The policy file (``Plan.save`` / :func:`load_policy`) is an ``.npz`` archive of plain arrays read
 with ``allow_pickle=False``: the format string :data:`POLICY_FORMAT`, a JSON ``meta`` member (spec,
 region names, abstraction digest, start, initial product state, timings, value ranges) and per
 product state its (triangle, DFA state), the chosen local choice of both policies (-1 at absorbing
 states) and their lower/upper values, plus the DFA's successor table over the letters. Members that
-compress are deflated (:func:`~bmdp_mc.npzfile.write_members`; ``np.load`` reads either way).
+compress are deflated (:func:`~bmdp_mc.npzfile.write_archive`; ``np.load`` reads either way).
 """
 
 from __future__ import annotations
@@ -45,12 +45,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .abstraction.start import start_model
-from .errors import BmdpError, PropertyError
+from .errors import BmdpError
 from .imdp import IMDP
-from .ltl import to_dfa
-from .npzfile import read_members, typed_meta, write_members
+from .npzfile import read_members, typed_meta, write_archive
 from .product import Product, build_product
-from .solvers.ivi import ReachabilitySolution, solve_reachability
+from .region_automaton import region_automaton
+from .solvers import IVI, Nature, Problem, Solution, solve
 
 if TYPE_CHECKING:
     from .abstraction import Abstraction
@@ -69,7 +69,6 @@ __all__ = [
     "evaluate_policy",
     "restrict",
     "abstraction_digest",
-    "letter_valuations",
 ]
 
 #: Format identifier and version of policy files.
@@ -169,11 +168,7 @@ class HybridPolicy:
         for w, r in self.policies.items():
             arrays.update({f"{w}_choice": r.choice, f"{w}_lower": r.lower, f"{w}_upper": r.upper})
         with open(path, "wb") as f:
-            write_members(f, {
-                "format": np.array(POLICY_FORMAT),
-                "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8),
-                **arrays,
-            })
+            write_archive(f, fmt=POLICY_FORMAT, meta=meta, arrays=arrays)
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,32 +250,17 @@ class Plan:
 
 
 # ---------------------------------------------------------------------------------------- planning
-def letter_valuations(region_names: tuple[str, ...] | list[str], propositions: tuple[str, ...]) -> np.ndarray:
-    """(R + 1, |propositions|) valuations of the letters: row 0 no region, row k region k - 1."""
-    names = list(region_names)
-    out = np.zeros((len(names) + 1, len(propositions)), dtype=bool)
-    for j, p in enumerate(propositions):
-        if p in names:
-            out[names.index(p) + 1, j] = True
-    return out
-
-
 def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | None = None, *,
          kernels: str = "auto", evaluate: bool = True) -> Plan:
     """Pessimistic and optimistic policies of the co-safe LTL ``spec`` over the abstraction's regions,
     from ``start`` (default: the workspace's start point). ``kernels`` is passed to the solver
-    (:func:`bmdp_mc.solvers.ivi.solve_reachability`). Without ``evaluate``, only the two optimal ends
-    are computed (the pessimistic policy's lower and the optimistic policy's upper values); the other
-    ends are NaN and ``bounded`` is None."""
+    (:class:`bmdp_mc.solvers.IVI`). Without ``evaluate``, only the two optimal ends are computed (the
+    pessimistic policy's lower and the optimistic policy's upper values); the other ends are NaN and
+    ``bounded`` is None."""
     t0 = time.perf_counter()
     A = abstraction
     regions = tuple(A.triangulation.region_names)
-    dfa = to_dfa(spec)
-    unknown = [p for p in dfa.propositions if p not in regions]
-    if unknown:
-        raise PropertyError(
-            f"spec uses atom {unknown[0]!r} which names no region; the regions are: {', '.join(regions) or 'none'}"
-        )
+    dfa, automaton = region_automaton(spec, regions)
     t1 = time.perf_counter()
 
     point = tuple(float(v) for v in (A.workspace.start if start is None else start))
@@ -294,21 +274,23 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     lower_target = product.accepting
     upper_target = lower_target | (product.model_state == A.unresolved)
     # lower ends from below (sound, see the module docstring), upper ends certified
-    pess = solve_reachability(product.imdp, lower_target, nature="min", kernels=kernels, certify="below")
-    opt = solve_reachability(product.imdp, upper_target, nature="max", kernels=kernels, max_iterations=UPPER_ITERATIONS)
+    below, upper = IVI(kernels=kernels, certify="below"), IVI(kernels=kernels, max_iterations=UPPER_ITERATIONS)
+    pessimistic, optimistic = Nature.PESSIMISTIC, Nature.OPTIMISTIC
+    pess = solve(Problem.reach(product.imdp, lower_target, nature=pessimistic), below)
+    opt = solve(Problem.reach(product.imdp, upper_target, nature=optimistic), upper)
     pess_policy, opt_policy = pess.policy, opt.policy
     t3 = time.perf_counter()
     s0 = int(product.initial)
     if evaluate:
         pess_chain = restrict(product.imdp, pess_policy)
-        pess_upper = solve_reachability(pess_chain, upper_target, nature="max", kernels=kernels,
-                                        max_iterations=UPPER_ITERATIONS)
+        pess_upper = solve(Problem.reach(pess_chain, upper_target, nature=optimistic), upper)
         # the optimistic policy's worst case (it counts on nature's help; not meant to be executed): a sound
         # lower bound, not certified (its values are tiny and slowly rising, the pair's factorisation costs a
         # second)
-        opt_lower = _evaluate(product.imdp, opt_policy, lower_target, nature="min", kernels=kernels, certify="lower")
-        bounded = solve_reachability(pess_chain, lower_target, nature="min", steps=BOUNDED_STEPS,
-                                     kernels=kernels).values
+        opt_lower = solve(Problem.reach(restrict(product.imdp, opt_policy), lower_target, nature=pessimistic),
+                          IVI(kernels=kernels, certify="lower"))
+        bounded = solve(Problem.reach(pess_chain, lower_target, steps=BOUNDED_STEPS, nature=pessimistic),
+                        IVI(kernels=kernels)).values
         other = {"pessimistic": pess_upper.above, "optimistic": opt_lower.below}
         other_errors = {"pessimistic": _width(pess_upper, s0), "optimistic": _width(opt_lower, s0)}
     else:
@@ -324,10 +306,6 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     }
     errors = {"pessimistic": {"lower": _width(pess, s0), "upper": other_errors["pessimistic"]},
               "optimistic": {"lower": other_errors["optimistic"], "upper": _width(opt, s0)}}
-    letters = letter_valuations(regions, dfa.propositions)
-    accepting = np.zeros(dfa.num_states, dtype=bool)
-    accepting[sorted(dfa.accepting)] = True
-    table = np.asarray(dfa.table(letters), dtype=np.int64)
     seconds = {"dfa": t1 - t0, "product": t2 - t1, "solve": t3 - t2, "evaluate": t4 - t3}
     hybrid = HybridPolicy(
         spec=spec,
@@ -335,10 +313,10 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
         digest=abstraction_digest(A),
         model_state=product.model_state,
         dfa_state=product.dfa_state,
-        dfa_table=table,
-        dfa_initial=int(dfa.initial),
-        accepting=accepting,
-        rejecting=_dead(table, accepting),
+        dfa_table=automaton.table,
+        dfa_initial=automaton.initial,
+        accepting=automaton.accepting,
+        rejecting=automaton.rejecting,
         initial=int(product.initial),
         start=point,
         policies=policies,
@@ -348,7 +326,7 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     return Plan(spec, A, dfa, product, hybrid, point, q0, seconds, errors)
 
 
-def _width(solution: ReachabilitySolution, state: int) -> float:
+def _width(solution: Solution, state: int) -> float:
     """The certified bracket's width at ``state`` (the distance of either end to the exact value); ``inf``
     where only the lower end is certified."""
     if solution.error_at(state) == math.inf:
@@ -382,27 +360,10 @@ def restrict(model: IMDP, policy: np.ndarray) -> IMDP:
 def evaluate_policy(model: IMDP, policy: np.ndarray, target: np.ndarray, *, nature: str,
                     kernels: str = "auto", certify: str = "both") -> np.ndarray:
     """(n,) probability of reaching ``target`` under the fixed local choice ``policy``, nature
-    minimising (``"min"``) or maximising (``"max"``); ``certify`` as in
-    :func:`~bmdp_mc.solvers.ivi.solve_reachability` (``"below"``: a sound lower bound)."""
-    return _evaluate(model, policy, target, nature=nature, kernels=kernels, certify=certify).values
-
-
-def _evaluate(model: IMDP, policy: np.ndarray, target: np.ndarray, *, nature: str, kernels: str,
-              certify: str = "both", **solver) -> ReachabilitySolution:
-    """The solution of :func:`evaluate_policy` (with its bracket); ``solver``: more keywords of
-    :func:`~bmdp_mc.solvers.ivi.solve_reachability`."""
-    return solve_reachability(restrict(model, policy), target, nature=nature, kernels=kernels, certify=certify,
-                              **solver)
-
-
-def _dead(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:
-    """(Z,) DFA states from which no accepting state can be reached over the letters of ``table``."""
-    live = accepting.copy()
-    while True:
-        grown = live | live[table].any(axis=1)
-        if np.array_equal(grown, live):
-            return ~live
-        live = grown
+    minimising (``"min"``) or maximising (``"max"``); ``certify`` as in :class:`~bmdp_mc.solvers.IVI`
+    (``"below"``: a sound lower bound)."""
+    problem = Problem.reach(restrict(model, policy), target, nature=Nature(nature))
+    return solve(problem, IVI(kernels=kernels, certify=certify)).values
 
 
 _DIGESTS: "weakref.WeakKeyDictionary[Any, str]" = weakref.WeakKeyDictionary()

@@ -43,13 +43,15 @@ def test_wheel_contains_grammar_and_installed_copy_uses_it(tmp_path):
         archive.extractall(tmp_path / "site")
     assert shipped == (ROOT / "grammars" / "cosafe_ltl.lark").read_bytes()
     assert "bmdp_mc/models/warehouse.json" in names
+    packages = {p.relative_to(src).as_posix() for p in (src / "bmdp_mc").rglob("__init__.py")}
+    assert packages <= set(names), sorted(packages - set(names))  # every subpackage ships
 
     probe = (
         "import importlib.resources, bmdp_mc.ltl as ltl\n"
         "grammar = importlib.resources.files('bmdp_mc.grammars').joinpath('cosafe_ltl.lark')\n"
         "print(ltl.__file__); print(grammar)\n"
         "print(ltl.to_dfa('(!p9 U (p1|p3)) & (!p9 U (p2|p4)) & (!p9 U (p5|p6|p7|p8)) & F p9').num_states)\n"
-        "from bmdp_mc.mainjob import DEFAULT_WORKSPACE; from bmdp_mc.workspace import load_workspace\n"
+        "from bmdp_mc.experiment import DEFAULT_WORKSPACE; from bmdp_mc.workspace import load_workspace\n"
         "print(DEFAULT_WORKSPACE); print(load_workspace(DEFAULT_WORKSPACE).name)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
