@@ -196,27 +196,29 @@ def entry_point(a: Abstraction, q: int, rng: np.random.Generator, *, near_end: b
     """A random point of an entry line of ``q`` where a robot can be handed to ``q``: on the line
     :attr:`~.model.Abstraction.delta` inside a random edge with a free neighbour, inside the domain of
     that neighbour, more than ``delta`` inside the other sides of the domain of ``q`` (a resolved
-    hand-over) and in the free space; ``near_end``: within 0.1 of an end of the edge."""
+    hand-over) and in the free space; ``near_end``: within 0.1 of an end of the edge where there is such
+    a point (else anywhere on the line: on coarse lattices the resolved part can end farther in)."""
     nb = a.triangulation.neighbors[q]
     edges = [k for k in range(3) if nb[k] >= 0]
     normal, offset = a.domain_half_planes
-    for _ in range(1000):
-        k = edges[int(rng.integers(len(edges)))]
-        p0, p1 = a.triangles[q, k], a.triangles[q, (k + 1) % 3]
-        length = float(np.hypot(*(p1 - p0)))
-        u = (p1 - p0) / length
-        inward = np.array([-u[1], u[0]])
-        if near_end:
-            t = float(rng.uniform(-0.05, 0.1))
-            t = t if rng.random() < 0.5 else length - t
-        else:
-            t = float(rng.uniform(-2 * a.delta, length + 2 * a.delta))
-        x = p0 + t * u + a.delta * inward
-        r = int(nb[k])
-        inside = (all(float(x @ normal[r][j] - offset[r][j]) > -1e-9 for j in range(3))
-                  and all(float(x @ normal[q][j] - offset[q][j]) > a.delta for j in range(3)))
-        if inside and bool(a.workspace.in_free(x[None])[0]):
-            return x
+    for near in ((True, False) if near_end else (False,)):
+        for _ in range(1000):
+            k = edges[int(rng.integers(len(edges)))]
+            p0, p1 = a.triangles[q, k], a.triangles[q, (k + 1) % 3]
+            length = float(np.hypot(*(p1 - p0)))
+            u = (p1 - p0) / length
+            inward = np.array([-u[1], u[0]])
+            if near:
+                t = float(rng.uniform(-0.05, 0.1))
+                t = t if rng.random() < 0.5 else length - t
+            else:
+                t = float(rng.uniform(-2 * a.delta, length + 2 * a.delta))
+            x = p0 + t * u + a.delta * inward
+            r = int(nb[k])
+            inside = (all(float(x @ normal[r][j] - offset[r][j]) > -1e-9 for j in range(3))
+                      and all(float(x @ normal[q][j] - offset[q][j]) > a.delta for j in range(3)))
+            if inside and bool(a.workspace.in_free(x[None])[0]):
+                return x
     raise ValueError(f"no entry point found for triangle {q}")
 
 

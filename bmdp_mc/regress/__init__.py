@@ -1,6 +1,6 @@
 """Regression manifests: suites of models and properties whose values must not drift.
 
-A manifest is a TOML file (see README, "Regression suites")::
+A manifest is a TOML file (see docs/regression.md)::
 
     [defaults]                      # optional; applies to every case that does not set the key
     tolerance = 1e-6                # absolute, default 1e-6 (0 when only rtol is set)
