@@ -281,6 +281,7 @@ def _split_point(A: Abstraction, s: int) -> float | None:
 
 
 def _length(A: Abstraction, q: int, e: int) -> float:
+    """Length of edge ``e`` of ``q``."""
     c = A.triangles[q]
     return float(np.hypot(*(c[(e + 1) % 3] - c[e])))
 
