@@ -26,16 +26,16 @@ from ..workspace import Workspace, load_workspace
 from .chain import DIRECTION_COUNTS, nearest_in_table, node_table, triangle_chain
 from .controllers import TIME_WEIGHT, solve_batch
 from .entry import (
-    DELTA, FACTOR, FIRST, PRUNE, RATIO, START_RADIUS, WINDOW, Landing, TriangleGeometry, domain_corners, domain_planes, edge_breaks,
-    entry_limits, entry_samples, fine_lattice, interval_samples, landing_solve, point_limits, start_samples,
-    state_intervals,
+    DELTA, FACTOR, FIRST, PRUNE, RATIO, START_RADIUS, WINDOW, Landing, TriangleGeometry, domain_corners,
+    domain_planes, edge_breaks, entry_limits, entry_samples, fine_lattice, interval_samples, landing_solve,
+    point_limits, start_samples, state_intervals,
 )
 from .intervals import FAILURE_LABEL, UNRESOLVED_LABEL, assemble_imdp
 from .model import Abstraction, EntryStates
 
 __all__ = [
     "build", "AbstractionError", "DEFAULT_DENSITY", "DEFAULT_DIRECTIONS", "BATCH", "CONSTRUCTION", "ORIGIN",
-    "entry_states", "triangle_geometry", "landing_chain",
+    "entry_states", "triangle_geometry", "triangle_intervals", "landing_chain",
 ]
 
 #: Chain nodes per unit area (the paper's sampling density).
@@ -136,13 +136,28 @@ def _solve_triangles(
         if not edges:
             intervals.append([])
             continue
-        solved = landings(dom, chain.nodes, g, done, free, h=h, sigma=sigma, umax=umax, directions=directions,
-                          failure=failure, unresolved=unresolved)
-        intervals.append([entry_rows(solved, g, free, e, lo, hi, delta, h / FACTOR, failure, unresolved)
-                          for e, lo, hi in states[t]])
-        if start is not None and start[0] == t:
-            start_rows = point_rows(solved, g, free, start[1], h, failure, unresolved)
+        here = (start[1], START_RADIUS) if start is not None and start[0] == t else None
+        rows, first_rows = triangle_intervals(g, chain.nodes, done, states[t], free, here, h=h, sigma=sigma, umax=umax,
+                                              directions=directions, delta=delta, failure=failure,
+                                              unresolved=unresolved)
+        intervals.append(rows)
+        start_rows = first_rows if first_rows is not None else start_rows
     return nodes, policies, intervals, start_rows
+
+
+def triangle_intervals(geom: TriangleGeometry, nodes: np.ndarray, policies: list[np.ndarray],
+                       states: list[tuple[int, float, float]], free: object, start: tuple[np.ndarray, float] | None,
+                       *, h: float, sigma: float, umax: float, directions: int, delta: float, failure: int,
+                       unresolved: int) -> tuple[list, list | None]:
+    """The intervals of one triangle from its controllers (direction indices ``policies`` at its coarse
+    ``nodes``): per entry state (``states``: (edge, lo, hi)) the :func:`entry_rows`, and with ``start`` =
+    (point, radius) the :func:`point_rows` of a start state there (else None)."""
+    dom = domain_corners(geom.corners, geom.interior, delta)
+    solved = landings(dom, nodes, geom, policies, free, h=h, sigma=sigma, umax=umax, directions=directions,
+                      failure=failure, unresolved=unresolved)
+    rows = [entry_rows(solved, geom, free, e, lo, hi, delta, h / FACTOR, failure, unresolved) for e, lo, hi in states]
+    first = None if start is None else point_rows(solved, geom, free, start[0], h, failure, unresolved, start[1])
+    return rows, first
 
 
 def entry_rows(solved: list[Landing], geom: TriangleGeometry, free: object, edge: int, lo: float, hi: float,

@@ -11,14 +11,16 @@ radius around the start point of the chain nodes behind its intervals (down to
 
 **Which.** The sensitivity of the start value to a state's intervals: under the pessimistic policy
 and nature's minimising choice (the chain that attains the lower bound), the expected number of visits
-of each product state (discounted by :data:`DISCOUNT` per step) times how much nature's freedom there costs, ``max p.L - min p.L`` over the
-state's interval polytope (``L`` the lower values); likewise for the optimistic policy and the upper
-values. A state's score sums over its product copies and over its mirror on the other side of its edge.
+of each product state (discounted by :data:`DISCOUNT` per step) times how much nature's freedom there
+costs, ``max p.L - min p.L`` over the state's interval polytope (``L`` the lower values); likewise for
+the optimistic policy and the upper values. A state's score sums over its product copies and over its
+mirror on the other side of its edge.
 
 **What is recomputed.** The landing distributions of the triangles on either side of a split edge (all
 their actions; the controllers are kept) and of the start triangle when its radius shrinks: the
-refined states' own intervals and those of the states that can land in them. Every other state keeps its intervals, renumbered. The result is bitwise the
-abstraction that recomputing every triangle with the new segments would give.
+refined states' own intervals and those of the states that can land in them. Every other state keeps
+its intervals, renumbered. The result is bitwise the abstraction that recomputing every triangle with
+the new segments would give.
 
 **Monotone.** The pieces of a split segment range over subsets of its samples, so their own intervals
 are nested in its; but the lower bounds of landing in the two pieces need not sum to the lower bound of
@@ -41,8 +43,8 @@ from scipy.sparse import csr_matrix
 
 from ..numerics import one_blas_thread
 from ..parallel import parallel_map
-from .build import entry_rows, entry_states, landings, point_rows, triangle_geometry
-from .entry import FACTOR, MIN_START_RADIUS, domain_corners
+from .build import entry_states, triangle_geometry, triangle_intervals
+from .entry import FACTOR, MIN_START_RADIUS
 from .intervals import assemble_imdp
 from .model import Abstraction, EntryStates
 
@@ -67,9 +69,10 @@ class Round:
     """One round of refinement: ``round`` (0: the input), IMDP ``states`` and ``transitions``,
     segment ``splits`` made in it, the start state's ``start_radius`` (lattice spacings), its ``seconds``
     and the ``total_seconds`` so far (wall time), the same as processor time (``cpu_seconds``,
-    ``total_cpu_seconds``: this process and its finished worker processes), the pessimistic policy's lower bound ``lower`` and the optimistic
-    policy's upper bound ``upper`` at the start, ``gap`` their difference, and ``undone`` (states whose
-    refinement narrowed the range less than it widened it, undone)."""
+    ``total_cpu_seconds``: this process and its finished worker processes), the pessimistic policy's
+    lower bound ``lower`` and the optimistic policy's upper bound ``upper`` at the start, ``gap`` their
+    difference, and ``undone`` (states whose refinement would have lowered the lower bound or raised
+    the upper bound, undone first)."""
 
     round: int
     states: int
@@ -352,7 +355,7 @@ def _renumbering(old: EntryStates, new: EntryStates) -> np.ndarray:
     return out
 
 
-def _renumbered_rows(A: Abstraction, state: int, renumber: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _renumbered_rows(A: Abstraction, state: int, renumber: np.ndarray) -> list[tuple]:
     """The (successors renumbered, lo, hi) of each choice of IMDP ``state``."""
     m = A.imdp
     out = []
@@ -389,11 +392,9 @@ def _recompute(work: list, free: object, h: float, delta: float, sigma: float, u
     """Worker: per triangle (q, its entry states' intervals, the start state's intervals or None)."""
     out = []
     for q, geom, nodes, policies, mine in work:
-        dom = domain_corners(geom.corners, geom.interior, delta)
-        solved = landings(dom, nodes, geom, policies, free, h=h, sigma=sigma, umax=umax, directions=directions,
-                          failure=failure, unresolved=unresolved)
-        rows = [entry_rows(solved, geom, free, e, lo, hi, delta, h / FACTOR, failure, unresolved) for e, lo, hi in mine]
-        first = point_rows(solved, geom, free, start[1], h, failure, unresolved, start[2]) if q == start[0] else None
+        rows, first = triangle_intervals(geom, nodes, policies, mine, free, start[1:] if q == start[0] else None,
+                                         h=h, sigma=sigma, umax=umax, directions=directions, delta=delta,
+                                         failure=failure, unresolved=unresolved)
         out.append((q, rows, first))
     return out
 
