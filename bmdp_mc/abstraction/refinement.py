@@ -140,11 +140,11 @@ def refine_rounds(abstraction: Abstraction, spec: str, *, until_gap: float | Non
         resumed, used = time.perf_counter(), _cpu()
         if until_gap is not None and upper - lower <= until_gap:
             return
-        undone = 0
+        undone, scores = 0, split_scores(P)  # the same for every try on this plan
         while True:
             if budget is not None and spent + time.perf_counter() - resumed >= budget:
                 return
-            chosen = _candidates(A, split_scores(P), tried, per_round)
+            chosen = _candidates(A, scores, tried, per_round)
             if not len(chosen):
                 return
             tried.update(_identity(A, int(s)) for s in chosen)
@@ -326,7 +326,10 @@ def split(abstraction: Abstraction, chosen: np.ndarray, *, jobs: int | None = No
     states = entry_states(tri, h, breaks)
     renumber = _renumbering(A.states, states)
     q0 = A.start_triangle
-    intervals = [_renumbered(A, q, renumber) for q in range(A.num_triangles)]
+    intervals: list[list] = [[] for _ in range(A.num_triangles)]  # the changed ones are recomputed below
+    for s, q in enumerate(A.states.triangle.tolist()):
+        if q not in changed:
+            intervals[q].append(_renumbered_rows(A, s, renumber))
     start_rows = _renumbered_rows(A, A.start_state, renumber)
     order = sorted(changed)
     tasks = [(_recompute_args(A, states, order[i: i + TASK], radius),) for i in range(0, len(order), TASK)]
@@ -363,13 +366,6 @@ def _renumbered_rows(A: Abstraction, state: int, renumber: np.ndarray) -> list[t
         b0, b1 = int(m.branch_offsets[c]), int(m.branch_offsets[c + 1])
         out.append((renumber[m.successors[b0:b1]], m.lower[b0:b1], m.upper[b0:b1]))
     return out
-
-
-def _renumbered(A: Abstraction, q: int, renumber: np.ndarray) -> list:
-    """The intervals of the entry states of ``q`` (none of them split), renumbered."""
-    if not A.actions(q):
-        return []
-    return [_renumbered_rows(A, int(s), renumber) for s in A.states_of(q)]
 
 
 def _recompute_args(A: Abstraction, states: EntryStates, triangles: list[int], radius: float) -> tuple:
