@@ -9,8 +9,9 @@ pessimistic and optimistic policies, their value ranges, and the policy file.
   maximising (the product restricted to the chosen choice at every state, solved again).
 * **Precision.** Every end of a range is a sound bound. A lower end is value iteration from below
   (:class:`~bmdp_mc.solvers.IVI` with ``certify="below"``), always below the exact
-  value; for the pessimistic policy its distance to it is certified by the greedy pair's exact value (a
-  sparse LU factorisation), for the optimistic one not (``certify="lower"``). An upper end is the upper
+  value; for the pessimistic policy its distance to it is certified by the raised lower vector or the
+  greedy pair's exact value (a sparse LU factorisation, tried on slowly mixing or small products:
+  :data:`~bmdp_mc.solvers.ivi.PAIR_MIN_SWEEPS`), for the optimistic one not (``certify="lower"``). An upper end is the upper
   end of a bracket certified to 1e-6 relative by the solver's optimistic try or interval iteration
   (within :data:`UPPER_ITERATIONS`; past them, the bracket reached so far). :attr:`Plan.errors` gives
   the certified widths at the start (``inf`` for a lower end without certificate). Certifying the lower
