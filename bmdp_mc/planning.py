@@ -290,8 +290,10 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
         # second)
         opt_lower = solve(Problem.reach(restrict(product.imdp, opt_policy), lower_target, nature=pessimistic),
                           IVI(kernels=kernels, certify="lower"))
+        # from below until settled: a sound lower bound of the bounded value (the exact one needs every one of
+        # the steps, some 600 sweeps on the warehouse products, where it is settled to 1e-10 after about 300)
         bounded = solve(Problem.reach(pess_chain, lower_target, steps=BOUNDED_STEPS, nature=pessimistic),
-                        IVI(kernels=kernels)).values
+                        below).values
         other = {"pessimistic": pess_upper.above, "optimistic": opt_lower.below}
         other_errors = {"pessimistic": _width(pess_upper, s0), "optimistic": _width(opt_lower, s0)}
     else:

@@ -355,6 +355,26 @@ def test_numpy_and_compiled_paths_agree(monkeypatch):
         assert np.abs(va - vb).max() < 1e-9
 
 
+@pytest.mark.parametrize("nature_max", [False, True])
+def test_optimal_support_agrees_on_both_paths(nature_max):
+    """The branches some distribution optimal for nature can give mass: the compiled kernel and the numpy
+    path agree, on values with many ties (where nature may move mass freely within a run of equal values)."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled): only the numpy path exists")
+    from bmdp_mc.solvers._bellman import Bellman
+
+    m = random_imdp(2000, choices=3, successors=5, exits=0.1, zero_fraction=0.3, seed=9)
+    v = np.round(np.random.default_rng(1).random(m.num_states), 1)  # ten distinct values: long runs of ties
+    found = []
+    for kernels in (_kernels.compiled(), None):
+        bell = Bellman(m.num_states, m.choice_offsets, m.branch_offsets, m.successors, m.lower, m.upper,
+                       nature_max=nature_max, maximize=True, kernels=kernels)
+        bell.evaluate(v)  # brings the stored orders up to date with v
+        found.append(bell.optimal_support(v, tie=1e-12))
+    assert found[0].any() and not found[0].all()
+    assert np.array_equal(found[0], found[1])
+
+
 def test_numpy_distributions_sum_to_one_on_large_models():
     """Nature's distribution per choice sums to 1 to the last bits in the numpy path, however many choices
     the model has (a prefix sum across all choices lost about eps times their number: 1e-13 at a thousand,
@@ -615,3 +635,26 @@ def test_bounded_solve_equals_full_sweeps(nature):
             v[F] = out
         assert np.array_equal(sol.values, np.clip(v, 0.0, 1.0))
     assert sol.iterations < 400  # the last one stopped early: a sweep changed nothing
+
+
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
+@pytest.mark.parametrize("nature", ["min", "max"])
+def test_bounded_from_below_stops_settled_with_lower_bounds(kernels, nature):
+    """``F<=k`` with ``certify="below"`` stops once no value moves by more than the threshold: its values
+    are exactly the values of the steps it did, so below the k-step values at every state (and close to
+    them), and its error is not claimed; all k sweeps done (k small), it is the exact value, certified."""
+    if kernels == "numba" and not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    m = random_imdp(500, choices=3, successors=3, exits=0.02, zero_fraction=0.3, seed=9)
+    goal = m.labels["goal"]
+    problem = Problem.reach(m, goal, steps=5000, nature=nature)
+    exact = solve(problem, IVI(kernels=kernels))
+    early = solve(problem, IVI(kernels=kernels, certify="below", precision=1e-4))
+    assert early.iterations < exact.iterations
+    assert np.all(early.values <= exact.values)
+    assert np.array_equal(early.values, solve(problem.replace(steps=early.iterations), IVI(kernels=kernels)).values)
+    assert 0 < float(np.max(exact.values - early.values)) <= 1e-6
+    assert early.error_bound == np.inf and np.all(early.above >= exact.values)
+    short = solve(problem.replace(steps=5), IVI(kernels=kernels, certify="below"))
+    assert short.iterations == 5 and short.error_bound == 0.0
+    assert np.array_equal(short.values, solve(problem.replace(steps=5), IVI(kernels=kernels)).values)

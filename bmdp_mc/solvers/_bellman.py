@@ -183,7 +183,8 @@ class Bellman:
     def run(self, v: np.ndarray, states: np.ndarray, *, limit: int, tolerance: float, bounded: bool,
             relative: bool = False):
         """Iterate ``v[states] = opt_c O-opt_c(v)`` in place: exactly ``limit`` times when ``bounded`` (Jacobi;
-        fewer when an iteration changes no value, as every further one would repeat it), else until no
+        fewer when an iteration changes no value, as every further one would repeat it, or, with a
+        ``tolerance`` above 0, none by more than it, as below), else until no
         value changes by more than ``tolerance`` (when ``relative``: times the largest value of ``states``;
         changes below :data:`~bmdp_mc.solvers._kernels.UNDERFLOW` count as none) or ``limit``
         iterations (Gauss-Seidel in the compiled kernels, Jacobi in the numpy path).
@@ -206,6 +207,10 @@ class Bellman:
             if bounded:
                 if not delta.any():
                     return it, True, q
+                if tolerance > 0.0:
+                    top = float(np.max(np.abs(new))) if relative else 1.0
+                    if float(np.max(delta)) <= tolerance * top:
+                        return it, True, q
             elif relative:
                 top = float(np.max(np.abs(new))) if len(new) else 0.0
                 if (float(np.max(delta)) if len(delta) else 0.0) <= max(tolerance * top, UNDERFLOW):
@@ -270,23 +275,19 @@ class Bellman:
     def refresh(self, v: np.ndarray) -> int:
         """Bring the stored orders up to date with ``v``; returns how many choices were sorted again.
 
-        Only choices whose slack is at most twice the drift of the values since their last check are
-        looked at (all of them at first); their order is checked, violated ones are sorted again, and
-        their slack is recomputed.
+        The first call sorts every choice (and computes its distribution). After that only choices whose
+        slack is at most twice the drift of the values since their last check are looked at; their order
+        is checked, violated ones are sorted again, and their slack is recomputed.
         """
+        if self._last is None:  # first use: every order and distribution from scratch
+            self._last = v.copy()
+            self.sort_all(v)
+            return self.mf
         if self.tf < 2:
             return 0
-        if self._last is None:
-            self._drift = np.inf
-        else:
-            self._drift += float(np.max(np.abs(v - self._last))) * (1 + 1e-12)
+        self._drift += float(np.max(np.abs(v - self._last))) * (1 + 1e-12)
         self._last = v.copy()
-        if np.isinf(self._drift):
-            need = np.arange(self.mf)
-            self._drift = 0.0
-            self._mark[:] = -np.inf
-        else:
-            need = np.flatnonzero(2 * (self._drift - self._mark) >= self._slack)
+        need = np.flatnonzero(2 * (self._drift - self._mark) >= self._slack)
         if len(need) == 0:
             return 0
         sign = -1.0 if self.nature_max else 1.0
@@ -368,6 +369,10 @@ class Bellman:
         tf = self.tf
         if tf == 0:
             return np.zeros(0, dtype=bool)
+        if self.kernels is not None:
+            out = np.zeros(tf, dtype=bool)
+            self.kernels.optimal_support(self.bo, *self._sorted_arrays(), self.rem, v, tie, out)
+            return out
         b = self.perm
         w = v[self.succ[b]]
         new_level = np.ones(tf, dtype=bool)

@@ -27,8 +27,8 @@ THRESHOLD = 100_000
 UNDERFLOW = 1e-250
 
 _compiled: SimpleNamespace | None = None
-_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "gap_met", "run_interval", "distributions", "attractor",
-          "almost_sure")
+_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "gap_met", "run_interval", "distributions",
+          "optimal_support", "attractor", "almost_sure")
 
 
 def enabled() -> bool:
@@ -159,7 +159,8 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
     """Sweeps until no value changes by more than ``tolerance`` in one sweep (when ``relative``: ``tolerance``
     times the largest value of ``states``, and changes below :data:`UNDERFLOW` count as none), or exactly
     ``limit`` sweeps when ``bounded``: fewer when a sweep changes no value to the last bit, since every
-    further sweep would then repeat it exactly.
+    further sweep would then repeat it exactly, or (a ``tolerance`` above 0) when no value changes by more
+    than it (the values are then below the ``limit``-step ones: the sweeps raise them monotonically).
 
     Unbounded: Gauss-Seidel sweeps (new values used at once; still monotone from below, to the same least
     fixed point, in fewer sweeps). Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
@@ -172,11 +173,15 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
         it += 1
         if bounded:
             same = True
+            top = 0.0
             for i in range(len(states)):
                 if out[i] != v[states[i]]:
                     same = False
                 v[states[i]] = out[i]
+                top = max(top, abs(out[i]))
             if same:
+                return it, True
+            if tolerance > 0.0 and change <= (tolerance * top if relative else tolerance):
                 return it, True
         elif relative:
             top = 0.0
@@ -235,6 +240,30 @@ def distributions(bo, succ_s, lo_s, gap_s, perm, rem, pdata):
             e = min(gap_s[k], max(r, 0.0))
             r -= e
             pdata[perm[k]] = lo_s[k] + e
+
+
+def optimal_support(bo, succ_s, lo_s, gap_s, perm, rem, v, tie, out):
+    """``out[branch]``: some distribution optimal for nature at ``v`` gives the branch positive mass, for the
+    stored orders (sorted by ``v``): within a run of successors of equal value (within ``tie``) nature may
+    move mass freely, so a branch can get mass if its upper bound is positive and the run's mass exceeds
+    what the run's other lower bounds must take."""
+    for c in range(len(bo) - 1):
+        r = rem[c]
+        k = bo[c]
+        while k < bo[c + 1]:
+            j = k + 1
+            while j < bo[c + 1] and abs(v[succ_s[j]] - v[succ_s[j - 1]]) <= tie:
+                j += 1
+            mass = 0.0
+            lsum = 0.0
+            for i in range(k, j):
+                e = min(gap_s[i], max(r, 0.0))
+                r -= e
+                mass += lo_s[i] + e
+                lsum += lo_s[i]
+            for i in range(k, j):
+                out[perm[i]] = lo_s[i] + gap_s[i] > 0 and mass - (lsum - lo_s[i]) > 1e-15
+            k = j
 
 
 def attractor(X, candidates, allowed, co, bo, succ, cs, rev_off, rev_choice, w1, w2, rw1, rw2, sum_w2,

@@ -24,7 +24,8 @@ class IVI:
     complement : the precision applies to ``1 - value`` (for ``G``, ``W``, ``R`` by duality).
     certify : ``"both"``: both ends of the bracket certified; ``"below"``: value iteration from below only,
         its upper end certified only when a cheap candidate passes; ``"lower"``: no candidate tried
-        (see :mod:`bmdp_mc.solvers.ivi`).
+        (see :mod:`bmdp_mc.solvers.ivi`). Step-bounded problems: ``"both"`` iterates exactly, the others
+        stop once the values settle (sound lower bounds of the step-bounded values).
     max_iterations : give up (``converged=False``, the bracket still certified) after this many iterations
         (expected rewards: per phase).
     kernels : ``"auto"`` (compiled numba kernels on large models when numba is installed), ``"numba"`` or

@@ -61,7 +61,10 @@ Step-bounded ``F<=k`` / ``U<=k``: exactly ``k`` Jacobi iterations from the indic
 value-0 states are fixed; value-1 states are not, their bounded value can be smaller); the returned
 policy is the greedy choice of the last iteration, i.e. the optimal first decision with ``k`` steps to go.
 A sweep that changes no value (to the last bit) is a fixed point of the sweeps, so the iteration stops
-there: the remaining ones would repeat it exactly.
+there: the remaining ones would repeat it exactly. With ``certify="below"`` (or ``"lower"``) it also stops
+once no value changes by more than :data:`BELOW_CHANGE` times the precision in a sweep (relative: times the
+largest value): the iterates rise monotonically to the ``k``-step values, so these are sound lower bounds
+of them (``error_bound`` ``inf`` unless all ``k`` iterations ran).
 
 Both the precomputation and the sweeps are vectorised numpy/scipy; on models from
 :data:`bmdp_mc.solvers._kernels.THRESHOLD` transitions, compiled numba kernels are used instead when numba
@@ -159,8 +162,13 @@ def reachability(problem: Problem, *, precision: float, relative: bool, compleme
     below, above, certified, optimistic, centred = v, v, True, False, False
     if len(F):
         if steps is not None:
-            iterations, converged, q = bell.run(v, F, limit=steps, tolerance=0.0, bounded=True)
+            early = certify in ("below", "lower")  # stop once settled: lower bounds of the bounded values
+            iterations, converged, q = bell.run(v, F, limit=steps, tolerance=BELOW_CHANGE * precision if early else 0.0,
+                                                bounded=True, relative=relative)
             below = above = v
+            if early and iterations < steps:
+                certified, above = False, v.copy()
+                above[F] = 1.0
         elif certify in ("below", "lower"):
             iterations, converged, above, _ = _iterate_below(bell, v, F, precision=precision, relative=relative,
                                                              complement=complement, maximize=maximize,
@@ -212,7 +220,7 @@ def reachability(problem: Problem, *, precision: float, relative: bool, compleme
                      maximize=maximize, nature_max=nature_max, tolerance=BELOW_CHANGE * precision,
                      bounded=steps is not None)
     np.clip(v, 0.0, 1.0, out=v)  # lower bounds summing to 1 + rounding could push a value past 1
-    if not len(F) or steps is not None:
+    if not len(F) or (steps is not None and certified):
         bound = 0.0
     elif certify in ("below", "lower") or (optimistic and not centred):
         bound = float(np.max(above[F] - below[F])) if certified else math.inf
