@@ -27,8 +27,8 @@ from .chain import DIRECTION_COUNTS, nearest_in_table, node_table, triangle_chai
 from .controllers import TIME_WEIGHT, solve_batch
 from .entry import (
     DELTA, FACTOR, FIRST, PRUNE, RATIO, START_RADIUS, WINDOW, Landing, TriangleGeometry, domain_corners,
-    domain_planes, edge_breaks, entry_limits, entry_samples, fine_lattice, interval_samples, landing_solve,
-    point_limits, start_samples, state_intervals,
+    domain_planes, edge_breaks, edge_coordinates, entry_limits, entry_samples, fine_lattice, interval_samples,
+    landing_solve, point_limits, start_samples, state_intervals,
 )
 from .intervals import FAILURE_LABEL, UNRESOLVED_LABEL, assemble_imdp
 from .model import Abstraction, EntryStates
@@ -155,17 +155,20 @@ def triangle_intervals(geom: TriangleGeometry, nodes: np.ndarray, policies: list
     dom = domain_corners(geom.corners, geom.interior, delta)
     solved = landings(dom, nodes, geom, policies, free, h=h, sigma=sigma, umax=umax, directions=directions,
                       failure=failure, unresolved=unresolved)
-    rows = [entry_rows(solved, geom, free, e, lo, hi, delta, h / FACTOR, failure, unresolved) for e, lo, hi in states]
+    coordinates = edge_coordinates(solved[0].points, geom.corners) if solved else None
+    rows = [entry_rows(solved, geom, free, e, lo, hi, delta, h / FACTOR, failure, unresolved, coordinates)
+            for e, lo, hi in states]
     first = None if start is None else point_rows(solved, geom, free, start[0], h, failure, unresolved, start[1])
     return rows, first
 
 
 def entry_rows(solved: list[Landing], geom: TriangleGeometry, free: object, edge: int, lo: float, hi: float,
-               delta: float, hf: float, failure: int, unresolved: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+               delta: float, hf: float, failure: int, unresolved: int,
+               coordinates: tuple[np.ndarray, np.ndarray] | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per landing of ``solved`` (one per action), the (successors, lo, hi) of the entry state of ``edge``
-    between positions ``lo`` and ``hi`` along it."""
-    rows = _nonempty(entry_samples(solved[0], geom.corners, edge, lo, hi, delta, hf), solved[0], geom.corners, edge,
-                     lo, hi, delta)
+    between positions ``lo`` and ``hi`` along it (``coordinates``: as for :func:`~.entry.entry_samples`)."""
+    rows = _nonempty(entry_samples(solved[0], geom.corners, edge, lo, hi, delta, hf, coordinates), solved[0],
+                     geom.corners, edge, lo, hi, delta)
     limits = entry_limits(geom, free, edge, lo, hi, delta, hf, failure, unresolved)
     return [state_intervals(*interval_samples(x, rows, limits), unresolved) for x in solved]
 

@@ -60,7 +60,7 @@ from .sparse_lu import solve_many
 __all__ = [
     "DELTA", "FACTOR", "FIRST", "RATIO", "PRUNE", "WINDOW", "START_RADIUS", "MIN_START_RADIUS", "domain_planes", "domain_corners", "edge_breaks",
     "segment_of", "TriangleGeometry", "FineLattice", "fine_lattice", "landing_columns", "landing_keys", "Landing",
-    "landing_solve", "entry_samples", "start_samples", "entry_limits", "point_limits", "interval_samples",
+    "landing_solve", "entry_samples", "edge_coordinates", "start_samples", "entry_limits", "point_limits", "interval_samples",
     "state_intervals",
 ]
 
@@ -297,16 +297,26 @@ def landing_solve(
 
 
 def entry_samples(chain: Landing, corners: np.ndarray, edge: int, lo: float, hi: float, delta: float,
-                  hf: float) -> np.ndarray:
+                  hf: float, coordinates: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Indices of the fine nodes within one fine spacing of the entry line of ``edge`` (``delta``
-    inside it) whose position along the edge lies within ``[lo, hi]`` widened by half a spacing."""
-    normal, offset = edge_frames(corners)
-    d = chain.points @ normal[edge] - offset[edge]
-    a, b = corners[edge], corners[(edge + 1) % 3]
-    length = float(np.hypot(*(b - a)))
-    t = (chain.points - a) @ (b - a) / length
+    inside it) whose position along the edge lies within ``[lo, hi]`` widened by half a spacing.
+    ``coordinates``: :func:`edge_coordinates` of the chain's nodes, when already computed."""
+    d, t = edge_coordinates(chain.points, corners) if coordinates is None else coordinates
+    d, t = d[:, edge], t[:, edge]
     pick = (np.abs(d - delta) <= hf) & (t >= lo - 0.5 * hf) & (t <= hi + 0.5 * hf)
     return np.flatnonzero(pick)
+
+
+def edge_coordinates(points: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 3) signed distances of ``points`` to each edge of ``corners`` (inward positive) and (m, 3) their
+    positions along each edge from its first end."""
+    normal, offset = edge_frames(corners)
+    d = np.stack([points @ normal[k] - offset[k] for k in range(3)], axis=1)
+    t = np.empty_like(d)
+    for k in range(3):
+        a, b = corners[k], corners[(k + 1) % 3]
+        t[:, k] = (points - a) @ (b - a) / float(np.hypot(*(b - a)))
+    return d, t
 
 
 def start_samples(chain: Landing, point: np.ndarray, radius: float) -> np.ndarray:
@@ -345,7 +355,7 @@ def entry_limits(geom: TriangleGeometry, free: object, edge: int, lo: float, hi:
     out = [[failure, -1, -1]] if shapely.distance(shapely.LineString(ends), geom.walls) < hf else []
     for x in ends:
         out.extend(point_limits(geom, free, x, hf, failure, unresolved, skip=edge, walls=False).tolist())
-    return np.unique(np.array(out, dtype=np.int64).reshape(-1, 3), axis=0)
+    return _unique_rows(np.array(out, dtype=np.int64).reshape(-1, 3))
 
 
 def point_limits(geom: TriangleGeometry, free: object, point: np.ndarray, hf: float, failure: int,
@@ -393,15 +403,30 @@ def state_intervals(successors: np.ndarray, possible: np.ndarray, sure: np.ndarr
     min of the sure and the max of the possible mass; successors whose largest possible mass is below
     :data:`PRUNE` merged into ``unresolved`` (their masses summed)."""
     succ, possible, sure = successors, np.clip(possible, 0.0, 1.0), np.clip(sure, 0.0, 1.0)
-    small = (possible.max(axis=0) < PRUNE) | (succ == unresolved)
+    top = possible.max(axis=0)
+    small = (top < PRUNE) | (succ == unresolved)
+    lo, hi = sure.min(axis=0), np.minimum(top, 1.0)
     if small.any():
         keep = ~small
         at = int(np.searchsorted(succ[keep], unresolved))
-        merged_possible = np.minimum(possible[:, small].sum(axis=1), 1.0)
-        merged_sure = sure[:, small].sum(axis=1)
-        succ = np.insert(succ[keep], at, unresolved)
-        possible = np.insert(possible[:, keep], at, merged_possible, axis=1)
-        sure = np.insert(sure[:, keep], at, merged_sure, axis=1)
-    lo, hi = sure.min(axis=0), np.minimum(possible.max(axis=0), 1.0)
+        merged_hi = float(np.minimum(possible[:, small].sum(axis=1), 1.0).max())
+        merged_lo = float(sure[:, small].sum(axis=1).min())
+        succ, lo, hi = (_placed(x[keep], at, y) for x, y in ((succ, unresolved), (lo, merged_lo), (hi, merged_hi)))
     keep = hi > 0.0
     return succ[keep], lo[keep], hi[keep]
+
+
+def _placed(x: np.ndarray, at: int, value: float) -> np.ndarray:
+    """``x`` with ``value`` inserted before position ``at`` (``np.insert`` costs tens of microseconds)."""
+    return np.concatenate([x[:at], np.array([value], dtype=x.dtype), x[at:]])
+
+
+def _unique_rows(a: np.ndarray) -> np.ndarray:
+    """The distinct rows of the integer array ``a`` (n, k) in lexicographic order: ``np.unique(a, axis=0)``
+    without its cost on a few rows."""
+    if len(a) < 2:
+        return a
+    a = a[np.lexsort(a.T[::-1])]
+    keep = np.ones(len(a), dtype=bool)
+    keep[1:] = np.any(a[1:] != a[:-1], axis=1)
+    return a[keep]
