@@ -149,7 +149,8 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
     for index, (name, spec) in enumerate(specs.items()):
         t0 = time.perf_counter()
         with activity(f"{name} plan ({PLAN_REPEATS} times)", expected=took.get("plan")):
-            plans = [plan(abstraction, spec, kernels=PLAN_KERNELS) for _ in range(PLAN_REPEATS)]
+            plans = [plan(abstraction, spec, kernels=PLAN_KERNELS, max_memory=context.max_memory)
+                     for _ in range(PLAN_REPEATS)]
         took["plan"] = time.perf_counter() - t0
         result = plans[-1]
         policy_seconds = float(np.median([p.policy_seconds for p in plans]))
@@ -298,13 +299,13 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
                  seed: int = 0, density: float = DEFAULT_DENSITY, triangles: int | None = None, jobs: int | None = None,
                  methods: tuple[str, ...] = ("bmdp",), specs: dict[str, str] | None = None,
                  options: dict[str, Any] | None = None, figure_format: str = "png",
-                 command: list[str] | None = None,
+                 command: list[str] | None = None, max_memory: int | None = None,
                  log: Callable[[str], None] = lambda s: None) -> list[Row]:
     """Run the main job; writes ``table.md``, ``results.json``, the figures (``figure_format`` png or
     svg) and ``report.html`` into ``out`` (each file atomically), and last the marker file
     :data:`COMPLETE` (removed first: a folder without it holds an interrupted or failed run); ``options``
     go to the methods (:attr:`Context.options`); ``command`` is recorded as the command line that ran the
-    job (None: called from Python)."""
+    job (None: called from Python); ``max_memory`` (bytes) refuses a plan estimated to need more."""
     from .report import write_report
 
     started = time.perf_counter()
@@ -315,7 +316,8 @@ def run_main_job(workspace: str | Path = DEFAULT_WORKSPACE, *, out: str | Path =
     out.mkdir(parents=True, exist_ok=True)
     (out / COMPLETE).unlink(missing_ok=True)  # the folder is incomplete until the marker is rewritten
     ws = load_workspace(workspace)
-    context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles, figure_format)
+    context = Context(ws, out, runs, seed, density, jobs, log, dict(options or {}), triangles, figure_format,
+                      max_memory=max_memory)
     specs = dict(SPECS if specs is None else specs)
     producers = [method_rows(m) for m in methods]  # fail on an unknown method before any work
     rows = [row for producer in producers for row in producer(context, specs)]

@@ -64,6 +64,8 @@ class Context:
     triangles: int | None = None
     #: Image format of the figures (``png`` or ``svg``).
     figure_format: str = "png"
+    #: Memory budget of a plan in bytes (None: none; see :func:`bmdp_mc.planning.plan`).
+    max_memory: int | None = None
     #: The stages done so far (:meth:`stage`).
     stages: list[Stage] = field(default_factory=list)
 

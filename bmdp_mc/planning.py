@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .abstraction.start import start_model
-from .errors import BmdpError
+from .errors import BmdpError, ResourceError
 from .imdp import IMDP
 from .npzfile import read_members, typed_meta, write_archive
 from .product import Product, build_product
@@ -70,6 +70,8 @@ __all__ = [
     "evaluate_policy",
     "restrict",
     "abstraction_digest",
+    "PLAN_BYTES_PER_TRANSITION",
+    "PRODUCT_BYTES_PER_TRANSITION",
 ]
 
 #: Format identifier and version of policy files.
@@ -83,6 +85,11 @@ BOUNDED_STEPS = 1000
 UPPER_ITERATIONS = 1000
 #: The two policies a plan holds.
 POLICIES: tuple[str, ...] = ("pessimistic", "optimistic")
+#: Peak memory of a plan per transition of its product: the product, the qualitative analysis and the
+#: solvers' sorted copies of the branches (measured 200 to 280 bytes on the warehouse maps, rounded up) ...
+PLAN_BYTES_PER_TRANSITION = 300
+#: ... and of building the product alone (measured 55 to 60 bytes).
+PRODUCT_BYTES_PER_TRANSITION = 64
 
 
 class PolicyFileError(BmdpError):
@@ -252,12 +259,14 @@ class Plan:
 
 # ---------------------------------------------------------------------------------------- planning
 def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | None = None, *,
-         kernels: str = "auto", evaluate: bool = True) -> Plan:
+         kernels: str = "auto", evaluate: bool = True, max_memory: int | None = None) -> Plan:
     """Pessimistic and optimistic policies of the co-safe LTL ``spec`` over the abstraction's regions,
     from ``start`` (default: the workspace's start point). ``kernels`` is passed to the solver
     (:class:`bmdp_mc.solvers.IVI`). Without ``evaluate``, only the two optimal ends are computed (the
     pessimistic policy's lower and the optimistic policy's upper values); the other ends are NaN and
-    ``bounded`` is None."""
+    ``bounded`` is None. With ``max_memory`` (bytes), a plan whose estimated peak memory exceeds it is
+    refused (:class:`~bmdp_mc.errors.ResourceError`) before the product is built, or, where only the
+    product's own size decides it, before the solves."""
     t0 = time.perf_counter()
     A = abstraction
     regions = tuple(A.triangulation.region_names)
@@ -269,7 +278,16 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     if q0 < 0:
         raise BmdpError(f"start point ({point[0]:g}, {point[1]:g}) lies outside the free space")
     model = A.imdp if np.allclose(point, A.workspace.start, rtol=0, atol=0) else start_model(A, point)
+    if max_memory is not None:
+        # at most one copy of the model per DFA state that is neither accepting nor rejecting
+        live = int(np.sum(~(automaton.accepting | automaton.rejecting)))
+        most = live * model.num_transitions
+        if most * PRODUCT_BYTES_PER_TRANSITION > max_memory:
+            _refuse(spec, f"its product could have up to {most:,} transitions", most, max_memory)
     product = build_product(model, dfa)
+    if max_memory is not None:
+        _refuse(spec, f"its product has {product.num_states:,} states and {product.imdp.num_transitions:,} "
+                f"transitions", product.imdp.num_transitions, max_memory)
     t2 = time.perf_counter()
 
     lower_target = product.accepting
@@ -327,6 +345,18 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     seconds["total"] = time.perf_counter() - t0
     hybrid.seconds.update(seconds)
     return Plan(spec, A, dfa, product, hybrid, point, q0, seconds, errors)
+
+
+def _refuse(spec: str, size: str, transitions: int, max_memory: int) -> None:
+    """Raise :class:`~bmdp_mc.errors.ResourceError` if planning a product of ``transitions`` transitions
+    would exceed ``max_memory`` bytes."""
+    need = PLAN_BYTES_PER_TRANSITION * transitions
+    if need > max_memory:
+        raise ResourceError(
+            f"refusing to plan {spec!r}: {size}, and planning would need about {need / 2**30:.1f} GiB of memory, "
+            f"more than the memory budget of {max_memory / 2**30:.1f} GiB; raise the budget with --max-memory "
+            f"(e.g. --max-memory {math.ceil(need / 2**30)}G), or plan on an abstraction with fewer triangles"
+        )
 
 
 def _width(solution: Solution, state: int) -> float:

@@ -25,6 +25,7 @@ from bmdp_mc.cli import main
 from conftest import SMALL
 
 ROOT = Path(__file__).resolve().parents[1]
+WAREHOUSE = ROOT / "models" / "warehouse.json"
 CHAIN = (ROOT / "models" / "examples" / "interval_chain.prism").read_text()
 DRN = (ROOT / "models" / "examples" / "zero_lower_bound.drn").read_text()
 FOURTEEN = " & ".join(f"F p{i}" for i in range(1, 15))  # 16,384 states, 3**14 transitions
@@ -180,6 +181,13 @@ CASES = [
     ("abstract-1e9-coordinates", ["abstract", "far.json", "-o", "x.npz"], "refusing to build: the abstraction would need about", False),
     ("abstract-over-budget", ["abstract", "W.json", "-o", "x.npz", "--max-memory", "10M"], "raise the budget with --max-memory", False),
     ("run-over-budget", ["run", "--workspace", "far9.json", "--out", "runout"], "refusing to build", False),
+    # the warehouse's build fits in 900 MB, its phiG plan (about 4 million product transitions) does not
+    ("run-plans-over-budget", ["run", "--workspace", str(WAREHOUSE), "--out", "runout", "--max-memory", "900M"],
+     "refusing to start: planning phiG on this map would need about", False),
+    ("plan-over-budget", ["plan", "A.npz", "--spec", "F goal", "--max-memory", "1K"],
+     "refusing to plan 'F goal': its product", False),
+    ("plan-max-memory-bad", ["plan", "A.npz", "--spec", "F goal", "--max-memory", "lots"], "--max-memory: not a size",
+     False),
     ("dfa-state-limit", ["dfa", SEQUENCE, "--max-dfa-states", "5"], "more than 5 states", False),
     ("dfa-transition-limit", ["dfa", FOURTEEN, "--max-dfa-states", "20000"], "more than 200,000 transitions", False),
     # the main job's specs need regions the map lacks: refused before the build

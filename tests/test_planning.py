@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from bmdp_mc.abstraction import build
-from bmdp_mc.errors import BmdpError, PropertyError
-from bmdp_mc.planning import (PolicyFileError, abstraction_digest, evaluate_policy, load_policy,
-                              plan, restrict)
+from bmdp_mc.errors import BmdpError, PropertyError, ResourceError
+from bmdp_mc.planning import (PLAN_BYTES_PER_TRANSITION, PRODUCT_BYTES_PER_TRANSITION, PolicyFileError,
+                              abstraction_digest, evaluate_policy, load_policy, plan, restrict)
 from bmdp_mc.solvers import IVI, Problem, solve
 
 CORRIDOR = "models/workspaces/corridor.json"
@@ -122,6 +122,27 @@ def test_one_abstraction_serves_several_specs(corridor):
     assert abstraction_digest(corridor) == before
     assert a.pessimistic == pytest.approx(b.pessimistic)  # the same event, spelt differently
     assert b.dfa.num_states == a.dfa.num_states
+
+
+def test_memory_budget_refuses_before_the_work(corridor, corridor_plan, monkeypatch):
+    """A plan over its memory budget is refused: before the product is built when even the product could
+    not fit (the product builder is never called), after it, before the solves, when the product's actual
+    size decides; at the plan's own estimate it runs, with the same values."""
+    import bmdp_mc.planning as planning
+
+    transitions = corridor_plan.product.imdp.num_transitions
+    need = PLAN_BYTES_PER_TRANSITION * transitions
+    called = []
+    real = planning.build_product
+    monkeypatch.setattr(planning, "build_product", lambda *a: called.append(1) or real(*a))
+    with pytest.raises(ResourceError, match="its product could have up to"):
+        plan(corridor, "F goal", max_memory=PRODUCT_BYTES_PER_TRANSITION * transitions // 2)
+    assert not called
+    with pytest.raises(ResourceError, match=f"its product has .* {transitions:,} transitions.*--max-memory"):
+        plan(corridor, "F goal", max_memory=need - 1)
+    assert called
+    fits = plan(corridor, "F goal", max_memory=need)
+    assert fits.pessimistic == corridor_plan.pessimistic and fits.optimistic == corridor_plan.optimistic
 
 
 def test_start_option(corridor):

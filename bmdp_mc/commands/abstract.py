@@ -45,10 +45,10 @@ def register(subparsers) -> None:
     p.set_defaults(run=run)
 
 
-def add_max_memory(p: argparse.ArgumentParser) -> None:
-    """The ``--max-memory`` option of the commands that build an abstraction."""
+def add_max_memory(p: argparse.ArgumentParser, work: str = "a build") -> None:
+    """The ``--max-memory`` option of the commands that build an abstraction or plan (``work``: what it refuses)."""
     p.add_argument("--max-memory", type=byte_size, default=None, metavar="SIZE",
-                   help="refuse a build whose estimated memory exceeds SIZE, e.g. 8G (default: "
+                   help=f"refuse {work} whose estimated memory exceeds SIZE, e.g. 8G (default: "
                    f"{MEMORY_SHARE * 100:.0f}%% of this machine's memory, {format_bytes(default_max_memory())})")
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 import os
+
+import numpy as np
 from dataclasses import dataclass
 
 from ..abstraction.build import BATCH
@@ -22,7 +24,8 @@ from ..triangulation import DEFAULT_TRIANGLES
 from ..workspace import Workspace
 from .argtypes import format_bytes
 
-__all__ = ["BuildEstimate", "estimate_build", "check_build", "default_max_memory", "MEMORY_SHARE"]
+__all__ = ["BuildEstimate", "estimate_build", "check_build", "check_plans", "default_max_memory", "MEMORY_SHARE",
+           "TRANSITIONS_PER_TRIANGLE"]
 
 #: Fixed memory of one process (interpreter, numpy, scipy, the triangulation).
 PROCESS_BYTES = 100 * 2**20
@@ -34,6 +37,9 @@ BATCH_BYTES_PER_NODE = 5000
 SECONDS_PER_NODE = 1.3e-4
 #: ... up to this many nodes per triangle; beyond, the time per node grows as (k / this) ** 1.6.
 NODES_PER_TRIANGLE = 500
+#: Transitions of the abstraction per triangle (measured 593 to 597 on the 20 and 50 m warehouses at the
+#: default density; more at higher densities, whose edges have more segments).
+TRANSITIONS_PER_TRIANGLE = 600
 #: Default budget: this share of the machine's physical memory.
 MEMORY_SHARE = 0.5
 
@@ -90,3 +96,24 @@ def check_build(estimate: BuildEstimate, max_memory: int, *, option: str = "--ma
             f"or raise the budget with {option}"
             + (f" (e.g. {option} {math.ceil(estimate.memory / 2**30)}G)" if estimate.memory < 2**50 else "")
         )
+
+
+def check_plans(estimate: BuildEstimate, specs: dict[str, str], region_names: tuple[str, ...], max_memory: int) -> None:
+    """Raise :class:`ResourceError` when planning one of ``specs`` (name: formula) on the abstraction of
+    ``estimate`` would exceed ``max_memory`` bytes: the product has up to one copy of the abstraction's
+    (estimated) transitions per DFA state that is neither accepting nor rejecting."""
+    from ..planning import PLAN_BYTES_PER_TRANSITION
+    from ..region_automaton import region_automaton
+
+    transitions = estimate.triangles * TRANSITIONS_PER_TRIANGLE
+    for name, spec in specs.items():
+        _, automaton = region_automaton(spec, region_names)
+        live = int(np.sum(~(automaton.accepting | automaton.rejecting)))
+        need = PLAN_BYTES_PER_TRANSITION * live * transitions
+        if need > max_memory:
+            raise ResourceError(
+                f"refusing to start: planning {name} on this map would need about {format_bytes(need)} of memory "
+                f"(about {live * transitions:,} product transitions: {estimate.triangles} triangles, {live} DFA "
+                f"states), more than the memory budget of {format_bytes(max_memory)}; use fewer triangles "
+                f"(--triangles), or raise the budget with --max-memory (e.g. --max-memory {math.ceil(need / 2**30)}G)"
+            )

@@ -1,5 +1,6 @@
-"""``bmdp-mc plan ABSTRACTION --spec FORMULA [--start X,Y] [-o POLICY] [--json]``: pessimistic and
-optimistic policies of a co-safe LTL task on an abstraction file, with their value ranges at the start."""
+"""``bmdp-mc plan ABSTRACTION --spec FORMULA [--start X,Y] [-o POLICY] [--json] [--max-memory SIZE]``:
+pessimistic and optimistic policies of a co-safe LTL task on an abstraction file, with their value ranges
+at the start."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import json
 import math
 import sys
 
+from .abstract import add_max_memory
 from .argtypes import point
 
 __all__ = ["register", "run"]
@@ -22,6 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--start", type=point, metavar="X,Y", help="start point (default: the workspace's)")
     p.add_argument("-o", "--output", metavar="POLICY", help="write the policy file (.npz) for `bmdp-mc simulate`")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_max_memory(p, "a plan")
     p.set_defaults(run=run)
 
 
@@ -29,12 +32,13 @@ def run(args: argparse.Namespace) -> int:
     """Plan, print the value ranges and timings, write the policy file if asked."""
     from ..abstraction import load
     from ..atomic import atomic_path, check_output
-    from ..planning import plan
-
     from ..ltl import precedence_warning
+    from ..planning import plan
+    from .budget import default_max_memory
 
     check_output(args.output, args.abstraction)
-    result = plan(load(args.abstraction), args.spec, start=args.start)
+    result = plan(load(args.abstraction), args.spec, start=args.start,
+                  max_memory=args.max_memory or default_max_memory())
     # after planning, so that bad input stays one line on stderr; the spec keeps bmdp_mc's reading
     reading = precedence_warning(args.spec)
     if reading is not None:

@@ -47,7 +47,7 @@ def register(subparsers) -> None:
     p.add_argument("--format", dest="figure_format", choices=FIGURE_FORMATS, default="png",
                    help="image format of the figures (default png)")
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object (one line)")
-    add_max_memory(p)
+    add_max_memory(p, "a build or a plan")
     p.set_defaults(run=run)
 
 
@@ -72,7 +72,7 @@ def _check_before_work(args: argparse.Namespace, workspace: str) -> None:
     from ..ltl import parse
     from ..experiment import SPECS, cache_path
     from ..workspace import load_workspace
-    from .budget import check_build, default_max_memory, estimate_build
+    from .budget import check_build, check_plans, default_max_memory, estimate_build
 
     ws = load_workspace(workspace)
     for name, spec in SPECS.items():
@@ -81,12 +81,15 @@ def _check_before_work(args: argparse.Namespace, workspace: str) -> None:
             raise WorkspaceError(f"{workspace}: {name} needs the regions {', '.join(missing)}, which the map "
                                  f"does not have (its regions: {', '.join(ws.region_names) or 'none'})")
     if not cache_path(ws, Path(args.out) / "cache", density=args.density, triangles=args.triangles).exists():
-        check_build(estimate_build(ws, args.density, args.triangles, args.jobs), args.max_memory or default_max_memory())
+        estimate = estimate_build(ws, args.density, args.triangles, args.jobs)
+        check_build(estimate, args.max_memory or default_max_memory())
+        check_plans(estimate, SPECS, tuple(ws.region_names), args.max_memory or default_max_memory())
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the main job and print its table (or JSON) and where it wrote its files."""
     from ..experiment import DEFAULT_WORKSPACE, format_summary, run_main_job
+    from .budget import default_max_memory
 
     workspace = args.workspace if args.workspace is not None else str(DEFAULT_WORKSPACE)
     _check_before_work(args, workspace)
@@ -94,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     rows = run_main_job(workspace, out=args.out, runs=args.runs, seed=args.seed, density=args.density,
                         triangles=args.triangles, jobs=args.jobs, methods=methods,
                         options={"imdp_seconds": args.imdp_seconds}, figure_format=args.figure_format,
+                        max_memory=args.max_memory or default_max_memory(),
                         command=_command(args, workspace), log=lambda s: print(s, file=sys.stderr, flush=True))
     if args.json:
         print(json.dumps({"rows": [r.to_json() for r in rows]}))
