@@ -658,3 +658,35 @@ def test_bounded_from_below_stops_settled_with_lower_bounds(kernels, nature):
     short = solve(problem.replace(steps=5), IVI(kernels=kernels, certify="below"))
     assert short.iterations == 5 and short.error_bound == 0.0
     assert np.array_equal(short.values, solve(problem.replace(steps=5), IVI(kernels=kernels)).values)
+
+
+@pytest.mark.parametrize("nature", ["min", "max"])
+def test_block_sweeps_agree_and_do_not_depend_on_threads(nature):
+    """On models past :data:`~bmdp_mc.solvers._kernels.PARALLEL_STATES` free states the compiled sweeps run
+    in blocks at once: their certified values agree with the numpy path's within both precisions, and are
+    bitwise the same on one thread as on several (the blocks are fixed, not the threads)."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    import numba
+
+    m = random_imdp(3 * _kernels.PARALLEL_STATES // 2, choices=2, successors=3, exits=0.5, zero_fraction=0.3,
+                    seed=11)
+    goal = m.labels["goal"]
+    problem = Problem.reach(m, goal, nature=nature)
+    free = problem.model.num_states - int(goal.sum())
+    assert free >= _kernels.PARALLEL_STATES
+    blocked = solve(problem, IVI(kernels="numba"))
+    plain = solve(problem, IVI(kernels="numpy"))
+    assert blocked.converged and plain.converged
+    assert np.all(np.abs(blocked.values - plain.values) <= 2.5e-6 * np.maximum(plain.values, 1e-300) + 1e-300)
+    below = solve(problem, IVI(kernels="numba", certify="below"))
+    assert np.all(below.values <= plain.above * (1 + 1e-12))
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        single = solve(problem, IVI(kernels="numba"))
+        single_below = solve(problem, IVI(kernels="numba", certify="below"))
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(single.values, blocked.values) and np.array_equal(single.policy, blocked.policy)
+    assert np.array_equal(single_below.values, below.values)

@@ -26,9 +26,17 @@ THRESHOLD = 100_000
 #: double precision's underflow (1e-308), where values of long products of small probabilities end up.
 UNDERFLOW = 1e-250
 
+#: Iterations over at least this many states sweep them in :data:`BLOCKS` blocks at once (see :func:`run`).
+PARALLEL_STATES = 20_000
+#: The number of blocks: fixed, so that the values do not depend on the machine's number of cores.
+BLOCKS = 2
+
 _compiled: SimpleNamespace | None = None
-_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "run", "gap_met", "run_interval", "distributions",
-          "optimal_support", "attractor", "almost_sure")
+_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "_blocks", "_sweep_blocks", "run", "gap_met",
+          "run_interval", "distributions", "optimal_support", "attractor", "almost_sure")
+#: The kernels whose loops over blocks run in parallel threads.
+_PARALLEL = ("_sweep_blocks",)
+prange = range  # numba's prange once compiled
 
 
 def enabled() -> bool:
@@ -45,8 +53,9 @@ def compiled() -> SimpleNamespace:
         import numba
 
         g = globals()
+        g["prange"] = numba.prange
         for name in _ORDER:  # callees first: numba resolves the globals a function calls when compiling it
-            g[name] = numba.njit(cache=True, nogil=True)(g[name])
+            g[name] = numba.njit(cache=True, nogil=True, parallel=name in _PARALLEL)(g[name])
         _compiled = SimpleNamespace(**{name: g[name] for name in _ORDER})
     return _compiled
 
@@ -154,6 +163,46 @@ def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, d
     return change
 
 
+def _blocks(states, co, bo):
+    """(B + 1,) boundaries of the blocks of ``states`` (positions): one block below :data:`PARALLEL_STATES`
+    states, else :data:`BLOCKS` of about equal numbers of branches."""
+    n = len(states)
+    count = BLOCKS if n >= PARALLEL_STATES else 1
+    bounds = np.zeros(count + 1, dtype=np.int64)
+    bounds[count] = n
+    total = bo[co[n]] - bo[co[0]]
+    i = 0
+    for b in range(1, count):
+        while i < n and bo[co[i]] - bo[co[0]] < total * b / count:
+            i += 1
+        bounds[b] = i
+    return bounds
+
+
+def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, rem, v, work, out, q, maximize, descending,
+                  in_place):
+    """:func:`sweep` over the blocks ``bounds`` of ``states`` in parallel threads: in place (Gauss-Seidel) each
+    block on its own copy of ``v`` (``work[b]``), reading the other blocks' values of the previous sweep, and
+    ``v`` updated after all blocks; else (Jacobi) every block reading ``v``. The same values whatever the
+    number of threads. Returns the largest change."""
+    count = len(bounds) - 1
+    changes = np.zeros(count)
+    for b in prange(count):
+        s0 = bounds[b]
+        s1 = bounds[b + 1]
+        w = v
+        if in_place:
+            w = work[b]
+            w[:] = v
+        changes[b] = sweep(states[s0:s1], co[s0:s1 + 1], bo, succ_s, lo_s, gap_s, perm, rem, w, out[s0:s1], q,
+                           maximize, descending, in_place)
+    if in_place:
+        for b in range(count):
+            for i in range(bounds[b], bounds[b + 1]):
+                v[states[i]] = work[b][states[i]]
+    return changes.max() if count else 0.0
+
+
 def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descending, limit, tolerance, bounded,
         relative=False):
     """Sweeps until no value changes by more than ``tolerance`` in one sweep (when ``relative``: ``tolerance``
@@ -163,13 +212,20 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
     than it (the values are then below the ``limit``-step ones: the sweeps raise them monotonically).
 
     Unbounded: Gauss-Seidel sweeps (new values used at once; still monotone from below, to the same least
-    fixed point, in fewer sweeps). Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
-    Updates ``v`` in place; returns (sweeps done, converged)."""
+    fixed point, in fewer sweeps), in :func:`_blocks` at once (each block Gauss-Seidel, reading the other
+    blocks' values of the previous sweep). Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the
+    ``k``-step value. Updates ``v`` in place; returns (sweeps done, converged)."""
     out = np.empty(len(states))
+    bounds = _blocks(states, co, bo)
+    work = np.empty((len(bounds) - 1 if not bounded and len(bounds) > 2 else 0, len(v)))
     it = 0
     while it < limit:
-        change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, descending,
-                       not bounded)
+        if len(bounds) > 2:
+            change = _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, rem, v, work, out, q, maximize,
+                                   descending, not bounded)
+        else:
+            change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, descending,
+                           not bounded)
         it += 1
         if bounded:
             same = True
@@ -215,17 +271,26 @@ def gap_met(states, low, high, precision, relative, complement, floor):
 
 def run_interval(states, co, bo, succ_l, lo_l, gap_l, perm_l, succ_u, lo_u, gap_u, perm_u, rem, low, high, q,
                  maximize, descending, limit, precision, relative, complement, floor):
-    """Interval iteration: Gauss-Seidel sweeps of ``low`` (from below) and ``high`` (from above, a vector with
-    ``T(high) <= high``), each with its own stored orders, until :func:`gap_met` or ``limit`` sweeps.
+    """Interval iteration: Gauss-Seidel sweeps (in blocks, as in :func:`run`) of ``low`` (from below) and ``high``
+    (from above, a vector with ``T(high) <= high``), each with its own stored orders, until :func:`gap_met` or
+    ``limit`` sweeps.
 
     Returns (sweeps done, converged)."""
     out = np.empty(len(states))
+    bounds = _blocks(states, co, bo)
+    work = np.empty((len(bounds) - 1 if len(bounds) > 2 else 0, len(low)))
     it = 0
     if gap_met(states, low, high, precision, relative, complement, floor):
         return it, True
     while it < limit:
-        sweep(states, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, out, q, maximize, descending, True)
-        sweep(states, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, out, q, maximize, descending, True)
+        if len(bounds) > 2:
+            _sweep_blocks(states, bounds, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, work, out, q, maximize,
+                          descending, True)
+            _sweep_blocks(states, bounds, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, work, out, q, maximize,
+                          descending, True)
+        else:
+            sweep(states, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, out, q, maximize, descending, True)
+            sweep(states, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, out, q, maximize, descending, True)
         it += 1
         if gap_met(states, low, high, precision, relative, complement, floor):
             return it, True

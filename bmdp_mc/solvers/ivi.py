@@ -25,12 +25,13 @@ Algorithm
    components or not), so the bracket is certified without iterating from above; the reported value is
    then the lower end. Not tried for a ``complement`` precision, nor below
    :data:`OPTIMISTIC_MIN_PRECISION`.
-3. Otherwise interval iteration (:func:`_interval_iteration`): a lower vector from 0 again (1 on the
-   value-1 states) and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in the compiled
-   kernels (each new value used at once), Jacobi in the numpy path. The lower iterates rise to the least
-   fixed point; the upper ones start at a vector ``U`` with ``T(U) <= U`` and keep that property, so they
-   stay above it. Nature's sorted order of each choice's successors is kept between sweeps (one order
-   per vector) and re-sorted only where it changed. It stops when every state's bracket is within the
+3. Otherwise interval iteration (:func:`_interval_iteration`): a lower vector from 0 again (1 on the value-1
+   states) and an upper vector from 1, ``x(s) <- opt_c O-opt_c(x)`` on both, Gauss-Seidel in the compiled
+   kernels (each new value used at once; from 20,000 free states in two blocks in parallel threads, each
+   block reading the other's values of the previous sweep), Jacobi in the numpy path. The lower iterates
+   rise to the least fixed point; the upper ones start at a vector ``U`` with ``T(U) <= U`` and keep that
+   property, so they stay above it. Nature's sorted order of each choice's successors is kept between sweeps
+   (one order per vector) and re-sorted only where it changed. It stops when every state's bracket is within the
    precision, ``above - below <= 2 * precision * below`` (relative, the default: 1e-6) or ``<= 2 *
    precision`` (absolute); the reported value is the midpoint, so ``error_bound`` (half the widest
    bracket) is a proven bound. Where end components stall the upper vector, certified candidates
