@@ -99,19 +99,19 @@ def test_epsilon_option_is_checked(capsys, bad):
 
 
 # ---------------------------------------------------------------------- the warehouse phiG product
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["drn", "umb"])
 def test_warehouse_product_in_storm(tmp_path, warehouse, fmt):
-    """As computed: Storm's cross-check (F<=k, zero lower bounds) agrees with check on the same file, and
-    the file holds the product bit for bit. With epsilon: Storm's unbounded ROBUST/COOPERATIVE values on
-    the file equal the native values on the same file."""
+    """As computed: the file holds the product bit for bit, and Storm's cross-check (F<=k, zero lower
+    bounds) agrees with check on it. With epsilon: Storm's unbounded ROBUST/COOPERATIVE values on the file
+    equal the native values on the same file."""
     prop = 'Pmax=? [F "accept"]'
     product = product_for_formula(bmdp_mc.abstraction.load(warehouse).imdp, PHI_G).imdp
     plain = tmp_path / f"plain.{fmt}"
     assert main(["export", str(warehouse), "-f", fmt, "-o", str(plain), "--spec", PHI_G]) == 0
+    assert same_arrays(bmdp_mc.checking.load_model(plain), product)  # so check gives the product's numbers
     both = bmdp_mc.check(plain, prop, engine="both")
     assert both.agrees is True
-    native = bmdp_mc.check(product, prop)
-    assert (both.lower, both.upper) == (native.lower, native.upper)  # same model, same numbers
 
     raised = tmp_path / f"raised.{fmt}"
     assert main(["export", str(warehouse), "-f", fmt, "-o", str(raised), "--spec", PHI_G, "--epsilon", "1e-7"]) == 0
