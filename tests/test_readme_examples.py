@@ -41,6 +41,8 @@ EXCLUDED: dict[str, str] = {
     "bmdp-mc regress suite.toml --junit report.xml --jobs 2":
         "suite.toml is docs/regression.md's sketch of a manifest, not a file; tests/test_regress.py covers --junit and --jobs",
     "bmdp-mc regress suite.toml --json": "suite.toml is docs/regression.md's sketch of a manifest; tests/test_regress.py covers --json",
+    "bmdp-mc regress models/regress/core.toml": "the command tests/test_regress.py::test_project_manifest_passes runs "
+                                                "(with --json: every case passes, with both engines)",
     "bmdp-mc regress suite.toml --update": "suite.toml is docs/regression.md's sketch of a manifest; tests/test_regress.py covers --update",
     "bmdp-mc validate warehouse.npz [--pairs 100] [--paths 2000] [--seed 0] [--start both|entry|interior] [--dt 0.001] "
     "[--json]": "400,000 Monte Carlo paths (minutes); tests/test_abstraction.py runs validate on a small map",
@@ -84,7 +86,6 @@ CHEAP: dict[str, tuple[int, str | None]] = {
     "bmdp-mc dfa 'F a' --dot | dot -Tpdf > dfa.pdf": (0, "digraph"),  # the bmdp-mc part of the pipeline
     "bmdp-mc dfa '!(F a)'": (2, "bmdp-mc dfa: error: not syntactically co-safe: G (negated F) at column 3"),
     "bmdp-mc show bad.json": (2, SHOWN),  # stderr exactly as the page shows it
-    "bmdp-mc regress models/regress/core.toml": (0, "passed, 0 failed"),
     "bmdp-mc workspace warehouse --size 50 --seed 1 -o warehouse_50.json":
         (0, "warehouse_50.json: warehouse_50_seed1, 50 x 50 m, 45 shelves"),
     "bmdp-mc check models/examples/robot_grid.prism 'Pmin=? [F \"hazard\"]'":
