@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 
+from ..abstraction.refinement import PER_ROUND
 from .argtypes import nonnegative_float, nonnegative_int, positive_int
 
 __all__ = ["register", "run"]
@@ -36,7 +37,7 @@ def register(subparsers) -> None:
     p.add_argument("--budget", type=nonnegative_float, metavar="SECONDS",
                    help="start no round after this many seconds of refinement (default: no limit)")
     p.add_argument("--per-round", type=positive_int, default=None, metavar="K",
-                   help="states refined per round (default 64)")
+                   help=f"states refined per round (default {PER_ROUND})")
     p.add_argument("--simulate", type=positive_int, metavar="N",
                    help="simulate each round's pessimistic policy N times (success and Wilson interval)")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="simulation seed (default 0)")
@@ -48,7 +49,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """Refine round by round, print the rows, write the last abstraction."""
     from ..abstraction import load
-    from ..abstraction.refinement import PER_ROUND, refine_rounds
+    from ..abstraction.refinement import refine_rounds
     from ..atomic import check_output
     from ..simulation import simulate
 
