@@ -279,9 +279,7 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
         raise BmdpError(f"start point ({point[0]:g}, {point[1]:g}) lies outside the free space")
     model = A.imdp if np.allclose(point, A.workspace.start, rtol=0, atol=0) else start_model(A, point)
     if max_memory is not None:
-        # at most one copy of the model per DFA state that is neither accepting nor rejecting
-        live = int(np.sum(~(automaton.accepting | automaton.rejecting)))
-        most = live * model.num_transitions
+        most = automaton.live * model.num_transitions
         if most * PRODUCT_BYTES_PER_TRANSITION > max_memory:
             _refuse(spec, f"its product could have up to {most:,} transitions", most, max_memory)
     product = build_product(model, dfa)

@@ -32,6 +32,12 @@ class RegionAutomaton:
     accepting: np.ndarray
     rejecting: np.ndarray
 
+    @property
+    def live(self) -> int:
+        """The number of states neither accepting nor rejecting: a product holds at most one copy of the
+        model per such state (the others are absorbing)."""
+        return int(np.sum(~(self.accepting | self.rejecting)))
+
     @classmethod
     def from_policy(cls, policy: "HybridPolicy") -> "RegionAutomaton":
         """The DFA of a hybrid policy (letters: 0 = no region, k = region k - 1)."""

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-
-import numpy as np
 from dataclasses import dataclass
 
 from ..abstraction.build import BATCH
@@ -107,8 +105,7 @@ def check_plans(estimate: BuildEstimate, specs: dict[str, str], region_names: tu
 
     transitions = estimate.triangles * TRANSITIONS_PER_TRIANGLE
     for name, spec in specs.items():
-        _, automaton = region_automaton(spec, region_names)
-        live = int(np.sum(~(automaton.accepting | automaton.rejecting)))
+        live = region_automaton(spec, region_names)[1].live
         need = PLAN_BYTES_PER_TRANSITION * live * transitions
         if need > max_memory:
             raise ResourceError(

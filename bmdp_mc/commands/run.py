@@ -82,8 +82,9 @@ def _check_before_work(args: argparse.Namespace, workspace: str) -> None:
                                  f"does not have (its regions: {', '.join(ws.region_names) or 'none'})")
     if not cache_path(ws, Path(args.out) / "cache", density=args.density, triangles=args.triangles).exists():
         estimate = estimate_build(ws, args.density, args.triangles, args.jobs)
-        check_build(estimate, args.max_memory or default_max_memory())
-        check_plans(estimate, SPECS, tuple(ws.region_names), args.max_memory or default_max_memory())
+        budget = args.max_memory or default_max_memory()
+        check_build(estimate, budget)
+        check_plans(estimate, SPECS, tuple(ws.region_names), budget)
 
 
 def run(args: argparse.Namespace) -> int:
