@@ -58,6 +58,16 @@ class Triangulation:
             object.__setattr__(self, name, a)
         object.__setattr__(self, "region_names", tuple(self.region_names))
 
+    @cached_property
+    def back_edges(self) -> np.ndarray:
+        """(n, 3) ``back_edges[t, k]``: the edge of the neighbour ``neighbors[t, k]`` that leads back to ``t``
+        (-1 where edge k lies on the boundary)."""
+        nb = self.neighbors
+        back = np.argmax(nb[np.maximum(nb, 0)] == np.arange(len(nb))[:, None, None], axis=2)
+        out = np.where(nb >= 0, back, -1)
+        out.setflags(write=False)
+        return out
+
     @classmethod
     def from_mesh(
         cls, vertices: np.ndarray, triangles: np.ndarray, region: np.ndarray, region_names: tuple[str, ...] = ()

@@ -52,6 +52,19 @@ def test_counter_clockwise_and_areas_sum_to_free_area(case):
     assert union.symmetric_difference(ws.free).area <= 1e-9 * ws.free.area
 
 
+def test_back_edges_lead_back_across_the_same_edge(case):
+    """``back_edges[t, k]`` is the edge of the neighbour across edge k that has t across it, and joins the
+    same two vertices; -1 exactly on the boundary."""
+    _, tri = case
+    t, k = np.nonzero(tri.neighbors >= 0)
+    r, j = tri.neighbors[t, k], tri.back_edges[t, k]
+    assert np.array_equal(tri.neighbors[r, j], t)
+    mine = np.sort(np.stack([tri.triangles[t, k], tri.triangles[t, (k + 1) % 3]], axis=1), axis=1)
+    theirs = np.sort(np.stack([tri.triangles[r, j], tri.triangles[r, (j + 1) % 3]], axis=1), axis=1)
+    assert np.array_equal(mine, theirs)
+    assert np.array_equal(tri.back_edges < 0, tri.neighbors < 0)
+
+
 def test_no_triangle_overlaps_an_obstacle(case):
     ws, tri = case
     polys = tri_polygons(tri)

@@ -96,8 +96,7 @@ def triangle_geometry(tri: Triangulation, states: EntryStates, q: int, delta: fl
             planes.append(None)
             continue
         breaks.append(states.breaks(q, k))
-        j = int(np.flatnonzero(nb[r] == q)[0])
-        first[k] = states.first[r, j]
+        first[k] = states.first[r, tri.back_edges[q, k]]
         planes.append(domain_planes(pts[r], nb[r] >= 0, delta))
     interior = nb[q] >= 0
     dom = domain_corners(corners, interior, delta)

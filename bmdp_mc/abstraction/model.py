@@ -278,8 +278,7 @@ class Abstraction:
         inside = ok & (dn.min(axis=1) > 0.0)
         took = moving[inside]
         out[took] = nb[inside]
-        back = self.triangulation.neighbors[nb[inside]]
-        edge[took] = np.argmax(back == triangles[took][:, None], axis=1)
+        edge[took] = self.triangulation.back_edges[triangles[took], side[took]]
         corner = moving[~inside]
         if len(corner):
             located = self.locate(points[corner])

@@ -232,9 +232,8 @@ def _visits(chain, probs: np.ndarray, initial: int) -> np.ndarray:
 
 def _mirrors(A: Abstraction) -> np.ndarray:
     """(S,) the state on the other side of each entry state's edge with the same segment."""
-    st, nb = A.states, A.triangulation.neighbors
-    r = nb[st.triangle, st.edge]
-    back = np.argmax(nb[r] == st.triangle[:, None], axis=1)
+    st, tri = A.states, A.triangulation
+    r, back = tri.neighbors[st.triangle, st.edge], tri.back_edges[st.triangle, st.edge]
     return st.first[r, back] + st.counts[st.triangle, st.edge] - 1 - st.segment
 
 
@@ -312,8 +311,7 @@ def split(abstraction: Abstraction, chosen: np.ndarray, *, jobs: int | None = No
         if t is None:
             raise ValueError(f"entry state {s} is too short to split")
         q, e = int(A.states.triangle[s]), int(A.states.edge[s])
-        r = int(nb[q, e])
-        j = int(np.flatnonzero(nb[r] == q)[0])
+        r, j = int(nb[q, e]), int(tri.back_edges[q, e])
         added.setdefault((q, e), []).append(t)
         added.setdefault((r, j), []).append(_length(A, r, j) - t)
         changed.update((q, r))
