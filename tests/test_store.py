@@ -14,6 +14,19 @@ from bmdp_mc.abstraction import FORMAT, load
 from bmdp_mc.abstraction.chain import from_lattice
 from bmdp_mc.cli import main
 from bmdp_mc.errors import AbstractionFileError, BmdpError
+from bmdp_mc.npzfile import write_archive
+
+
+def test_incompressible_members_are_stored_the_others_deflated(tmp_path):
+    path = tmp_path / "m.npz"
+    noise = np.random.default_rng(0).random(50_000)
+    with open(path, "wb") as f:
+        write_archive(f, fmt="test/1", meta={}, arrays={"noise": noise, "steps": np.ones(50_000, dtype=np.int64)})
+    with zipfile.ZipFile(path) as z:
+        kinds = {i.filename: i.compress_type for i in z.infolist()}
+    assert kinds["noise.npy"] == zipfile.ZIP_STORED and kinds["steps.npy"] == zipfile.ZIP_DEFLATED
+    with np.load(path) as data:
+        assert np.array_equal(data["noise"], noise) and str(data["format"]) == "test/1"
 
 
 def test_members_are_compressed_and_the_nodes_are_lattice_steps(small, tmp_path):
@@ -21,10 +34,10 @@ def test_members_are_compressed_and_the_nodes_are_lattice_steps(small, tmp_path)
     small.save(path)
     with zipfile.ZipFile(path) as z:
         kinds = {i.filename: i.compress_type for i in z.infolist()}
-    # full-precision bounds do not compress: stored, read at disk speed (the lower bounds, with many
-    # zeros, may deflate); everything else deflated
+    # full-precision bounds barely compress (the upper ones of this build sit at the 10 % threshold): they
+    # may be stored, read at disk speed; everything else deflated
     stored = {k for k, v in kinds.items() if v == zipfile.ZIP_STORED}
-    assert "imdp_upper.npy" in stored and stored <= {"imdp_lower.npy", "imdp_upper.npy"}
+    assert stored <= {"imdp_lower.npy", "imdp_upper.npy"}
     with np.load(path) as data:
         assert str(data["format"]) == FORMAT == "bmdp_mc-abstraction/4"
         assert "chain_nodes" not in data.files
