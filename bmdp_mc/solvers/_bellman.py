@@ -118,6 +118,8 @@ class Bellman:
             # the compiled kernels keep the branch data in sorted order themselves; P is built on demand
             self.succ_perm = self.succ.copy()
             self.lo_s, self.gap_s = self.lo.copy(), self.gap.copy()
+            self.p_s = np.empty(self.tf)  # nature's distribution in the stored order, kept by the kernels
+            kernels.weights(self.bo, self.lo_s, self.gap_s, self.rem, self.p_s)
             self._stale = True
         else:
             self.bc = np.repeat(np.arange(self.mf), self.blen)  # local choice of each branch position
@@ -152,7 +154,7 @@ class Bellman:
         if self._P is None:
             self._P = self._new_matrix(np.zeros(self.tf))
         if self._stale:
-            self.kernels.distributions(self.bo, self.succ_perm, self.lo_s, self.gap_s, self.perm, self.rem, self._P.data)
+            self.kernels.distributions(self.perm, self.p_s, self._P.data)
             self._stale = False
         return self._P
 
@@ -256,8 +258,8 @@ class Bellman:
         return self.apply(u)[1]
 
     def _sorted_arrays(self):
-        """(succ, lo, gap, perm) in the stored sorted order, updated in place by the compiled kernels."""
-        return self.succ_perm, self.lo_s, self.gap_s, self.perm
+        """(succ, lo, gap, perm, distribution) in the stored sorted order, updated in place by the compiled kernels."""
+        return self.succ_perm, self.lo_s, self.gap_s, self.perm, self.p_s
 
     def evaluate(self, v: np.ndarray) -> np.ndarray:
         """Choice values at ``v`` (nature's optimum per choice) without changing ``v``; orders and ``P`` are
@@ -371,7 +373,7 @@ class Bellman:
             return np.zeros(0, dtype=bool)
         if self.kernels is not None:
             out = np.zeros(tf, dtype=bool)
-            self.kernels.optimal_support(self.bo, *self._sorted_arrays(), self.rem, v, tie, out)
+            self.kernels.optimal_support(self.bo, *self._sorted_arrays(), v, tie, out)
             return out
         b = self.perm
         w = v[self.succ[b]]

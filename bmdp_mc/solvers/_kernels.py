@@ -32,7 +32,7 @@ PARALLEL_STATES = 20_000
 BLOCKS = 2
 
 _compiled: SimpleNamespace | None = None
-_ORDER = ("_sort_segment", "_choice_value_sorted", "sweep", "_blocks", "_sweep_blocks", "run", "gap_met",
+_ORDER = ("_sort_segment", "weights", "_resorted_value", "sweep", "_blocks", "_sweep_blocks", "run", "gap_met",
           "run_interval", "distributions", "optimal_support", "attractor", "almost_sure")
 #: The kernels whose loops over blocks run in parallel threads.
 _PARALLEL = ("_sweep_blocks",)
@@ -107,23 +107,38 @@ def _sort_segment(start, end, succ_s, lo_s, gap_s, perm, v, sign):
         h //= 3
 
 
-def _choice_value_sorted(b0, b1, succ_s, lo_s, gap_s, rem, v):
-    r = rem
+def weights(bo, lo_s, gap_s, rem, p_s, first=0, last=-1):
+    """``p_s``: nature's distribution along the stored order of each choice ``first:last`` (all by default):
+    every branch its lower bound, and the remaining mass ``rem`` to the branches in order, each up to its gap."""
+    if last < 0:
+        last = len(bo) - 1
+    for c in range(first, last):
+        r = rem[c]
+        for k in range(bo[c], bo[c + 1]):
+            e = min(gap_s[k], max(r, 0.0))
+            r -= e
+            p_s[k] = lo_s[k] + e
+
+
+def _resorted_value(c, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, sign):
+    """Sort choice ``c``'s branches by value again, recompute its distribution, and return its value."""
+    b0, b1 = bo[c], bo[c + 1]
+    _sort_segment(b0, b1, succ_s, lo_s, gap_s, perm, v, sign)
+    weights(bo, lo_s, gap_s, rem, p_s, c, c + 1)
     acc = 0.0
     for k in range(b0, b1):
-        e = min(gap_s[k], max(r, 0.0))
-        r -= e
-        acc += (lo_s[k] + e) * v[succ_s[k]]
+        acc += p_s[k] * v[succ_s[k]]
     return acc
 
 
-def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, descending, in_place=False):
+def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, out, q, maximize, descending, in_place=False):
     """One sweep of the robust Bellman operator over the local states ``states`` (global ids).
 
     ``co``/``bo`` are local CSR offsets (states -> choices -> branches); ``succ_s``, ``lo_s``, ``gap_s`` hold
-    each choice's branches in the stored sorted order (``perm`` maps a position to its branch). Each choice
-    is evaluated along its stored order while the same pass checks that order; only if the order is
-    violated is the choice sorted again (in place) and evaluated once more. ``q`` receives the value per
+    each choice's branches in the stored sorted order (``perm`` maps a position to its branch) and ``p_s``
+    nature's distribution for that order (:func:`weights`). Each choice is evaluated along its stored order
+    while the same pass checks that order; only if the order is violated is the choice sorted again (in
+    place), its distribution recomputed, and evaluated once more. ``q`` receives the value per
     choice and ``out`` the new value per local state. Jacobi (reads ``v`` only) unless ``in_place``
     (Gauss-Seidel: each new value is written to ``v`` at once and used by the states after it). Returns
     the largest absolute change ``max |out - v[states]|``.
@@ -133,24 +148,18 @@ def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, d
     for i in range(len(states)):
         best = -np.inf if maximize else np.inf
         for c in range(co[i], co[i + 1]):
-            b0 = bo[c]
-            b1 = bo[c + 1]
-            r = rem[c]
             acc = 0.0
             prev = -np.inf
             ordered = True
-            for k in range(b0, b1):
+            for k in range(bo[c], bo[c + 1]):
                 w = v[succ_s[k]]
                 key = sign * w
                 if key < prev:
                     ordered = False
                 prev = key
-                e = min(gap_s[k], max(r, 0.0))
-                r -= e
-                acc += (lo_s[k] + e) * w
+                acc += p_s[k] * w
             if not ordered:
-                _sort_segment(b0, b1, succ_s, lo_s, gap_s, perm, v, sign)
-                acc = _choice_value_sorted(b0, b1, succ_s, lo_s, gap_s, rem[c], v)
+                acc = _resorted_value(c, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, sign)
             q[c] = acc
             if maximize:
                 best = max(best, acc)
@@ -179,8 +188,8 @@ def _blocks(states, co, bo):
     return bounds
 
 
-def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, rem, v, work, out, q, maximize, descending,
-                  in_place):
+def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, work, out, q, maximize,
+                  descending, in_place):
     """:func:`sweep` over the blocks ``bounds`` of ``states`` in parallel threads: in place (Gauss-Seidel) each
     block on its own copy of ``v`` (``work[b]``), reading the other blocks' values of the previous sweep, and
     ``v`` updated after all blocks; else (Jacobi) every block reading ``v``. The same values whatever the
@@ -194,8 +203,8 @@ def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, rem, v, wor
         if in_place:
             w = work[b]
             w[:] = v
-        changes[b] = sweep(states[s0:s1], co[s0:s1 + 1], bo, succ_s, lo_s, gap_s, perm, rem, w, out[s0:s1], q,
-                           maximize, descending, in_place)
+        changes[b] = sweep(states[s0:s1], co[s0:s1 + 1], bo, succ_s, lo_s, gap_s, perm, p_s, rem, w, out[s0:s1],
+                           q, maximize, descending, in_place)
     if in_place:
         for b in range(count):
             for i in range(bounds[b], bounds[b + 1]):
@@ -203,7 +212,7 @@ def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, rem, v, wor
     return changes.max() if count else 0.0
 
 
-def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descending, limit, tolerance, bounded,
+def run(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, q, maximize, descending, limit, tolerance, bounded,
         relative=False):
     """Sweeps until no value changes by more than ``tolerance`` in one sweep (when ``relative``: ``tolerance``
     times the largest value of ``states``, and changes below :data:`UNDERFLOW` count as none), or exactly
@@ -221,10 +230,10 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, q, maximize, descendi
     it = 0
     while it < limit:
         if len(bounds) > 2:
-            change = _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, rem, v, work, out, q, maximize,
-                                   descending, not bounded)
+            change = _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, work, out, q,
+                                   maximize, descending, not bounded)
         else:
-            change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, rem, v, out, q, maximize, descending,
+            change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, out, q, maximize, descending,
                            not bounded)
         it += 1
         if bounded:
@@ -269,8 +278,8 @@ def gap_met(states, low, high, precision, relative, complement, floor):
     return True
 
 
-def run_interval(states, co, bo, succ_l, lo_l, gap_l, perm_l, succ_u, lo_u, gap_u, perm_u, rem, low, high, q,
-                 maximize, descending, limit, precision, relative, complement, floor):
+def run_interval(states, co, bo, succ_l, lo_l, gap_l, perm_l, p_l, succ_u, lo_u, gap_u, perm_u, p_u, rem, low, high,
+                 q, maximize, descending, limit, precision, relative, complement, floor):
     """Interval iteration: Gauss-Seidel sweeps (in blocks, as in :func:`run`) of ``low`` (from below) and ``high``
     (from above, a vector with ``T(high) <= high``), each with its own stored orders, until :func:`gap_met` or
     ``limit`` sweeps.
@@ -284,36 +293,31 @@ def run_interval(states, co, bo, succ_l, lo_l, gap_l, perm_l, succ_u, lo_u, gap_
         return it, True
     while it < limit:
         if len(bounds) > 2:
-            _sweep_blocks(states, bounds, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, work, out, q, maximize,
+            _sweep_blocks(states, bounds, co, bo, succ_l, lo_l, gap_l, perm_l, p_l, rem, low, work, out, q, maximize,
                           descending, True)
-            _sweep_blocks(states, bounds, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, work, out, q, maximize,
+            _sweep_blocks(states, bounds, co, bo, succ_u, lo_u, gap_u, perm_u, p_u, rem, high, work, out, q, maximize,
                           descending, True)
         else:
-            sweep(states, co, bo, succ_l, lo_l, gap_l, perm_l, rem, low, out, q, maximize, descending, True)
-            sweep(states, co, bo, succ_u, lo_u, gap_u, perm_u, rem, high, out, q, maximize, descending, True)
+            sweep(states, co, bo, succ_l, lo_l, gap_l, perm_l, p_l, rem, low, out, q, maximize, descending, True)
+            sweep(states, co, bo, succ_u, lo_u, gap_u, perm_u, p_u, rem, high, out, q, maximize, descending, True)
         it += 1
         if gap_met(states, low, high, precision, relative, complement, floor):
             return it, True
     return it, False
 
 
-def distributions(bo, succ_s, lo_s, gap_s, perm, rem, pdata):
+def distributions(perm, p_s, pdata):
     """Nature's distribution per branch (``pdata[branch]``) for the stored orders."""
-    for c in range(len(bo) - 1):
-        r = rem[c]
-        for k in range(bo[c], bo[c + 1]):
-            e = min(gap_s[k], max(r, 0.0))
-            r -= e
-            pdata[perm[k]] = lo_s[k] + e
+    for k in range(len(perm)):
+        pdata[perm[k]] = p_s[k]
 
 
-def optimal_support(bo, succ_s, lo_s, gap_s, perm, rem, v, tie, out):
+def optimal_support(bo, succ_s, lo_s, gap_s, perm, p_s, v, tie, out):
     """``out[branch]``: some distribution optimal for nature at ``v`` gives the branch positive mass, for the
     stored orders (sorted by ``v``): within a run of successors of equal value (within ``tie``) nature may
     move mass freely, so a branch can get mass if its upper bound is positive and the run's mass exceeds
     what the run's other lower bounds must take."""
     for c in range(len(bo) - 1):
-        r = rem[c]
         k = bo[c]
         while k < bo[c + 1]:
             j = k + 1
@@ -322,9 +326,7 @@ def optimal_support(bo, succ_s, lo_s, gap_s, perm, rem, v, tie, out):
             mass = 0.0
             lsum = 0.0
             for i in range(k, j):
-                e = min(gap_s[i], max(r, 0.0))
-                r -= e
-                mass += lo_s[i] + e
+                mass += p_s[i]
                 lsum += lo_s[i]
             for i in range(k, j):
                 out[perm[i]] = lo_s[i] + gap_s[i] > 0 and mass - (lsum - lo_s[i]) > 1e-15
