@@ -17,7 +17,7 @@ import sys
 import traceback
 from collections.abc import Iterator
 
-from .errors import BmdpError
+from .errors import BmdpError, message_lines
 
 __all__ = ["main", "entry", "build_parser", "EXIT_USAGE", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_PIPE"]
 
@@ -47,9 +47,6 @@ COMMANDS: tuple[str, ...] = (
     "run",
     "report",
 )
-
-#: Longest error line printed (longer ones are cut, ending in " ...").
-MAX_LINE = 1000
 
 _DEBUG_HELP = "on an error, show the full traceback instead of one line"
 
@@ -81,10 +78,7 @@ def _message(exc: BaseException) -> str:
         text = "out of memory" + (f" ({exc})" if str(exc) else "")
     else:
         text = str(exc) or type(exc).__name__
-    # one line per problem (a workspace lists each of its problems on a line of its own), each at most
-    # MAX_LINE characters (Storm quotes whole expressions)
-    lines = (" ".join(line.split()) for line in text.splitlines() if line.strip())
-    return "\n".join(line if len(line) <= MAX_LINE else line[:MAX_LINE - 5] + " ..." for line in lines)
+    return message_lines(text)
 
 
 @contextlib.contextmanager
@@ -150,9 +144,17 @@ def entry() -> None:
 
     After Ctrl-C the process ends with ``os._exit(130)``: a plain ``sys.exit`` would let CPython turn
     the exit into death by SIGINT whenever the interrupt had passed through an ``eval`` in a library
-    being imported, so the status would depend on where the Ctrl-C landed.
+    being imported, so the status would depend on where the Ctrl-C landed. Once :func:`main` has
+    returned, SIGINT is ignored: the command is done, and a Ctrl-C while Python shuts down (which puts
+    back the default action of a signal it handles, so the process would die by it, silently)
+    interrupts nothing.
     """
-    status = main()
+    status = EXIT_INTERRUPTED  # kept if a KeyboardInterrupt escapes main (a second Ctrl-C in its handlers)
+    try:
+        status = main()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except KeyboardInterrupt:  # between main's return and the line above: the command had finished
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     if status == EXIT_INTERRUPTED:
         for stream in (sys.stdout, sys.stderr):
             try:

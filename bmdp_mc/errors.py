@@ -19,7 +19,20 @@ __all__ = [
     "UsageError",
     "ResourceError",
     "ClusterError",
+    "MAX_LINE",
+    "message_lines",
 ]
+
+#: Longest error line printed (longer ones are cut, ending in " ...").
+MAX_LINE = 1000
+
+
+def message_lines(text: str) -> str:
+    """An error message as printed on stderr: one line per problem (a workspace lists each of its problems
+    on a line of its own), whitespace collapsed within each, each at most :data:`MAX_LINE` characters
+    (Storm quotes whole expressions)."""
+    lines = (" ".join(line.split()) for line in text.splitlines() if line.strip())
+    return "\n".join(line if len(line) <= MAX_LINE else line[:MAX_LINE - 5] + " ..." for line in lines)
 
 
 class BmdpError(Exception):

@@ -221,7 +221,11 @@ def test_ctrl_c_during_a_cluster_build_exits_130_and_leaves_the_cluster_idle(sch
          "--scheduler", scheduler],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
     )
-    time.sleep(4.0)  # connected and building (about 15 s of work at this density)
+    with distributed.Client(scheduler, set_as_default=False) as client:
+        deadline = time.monotonic() + 60
+        while not any(client.processing().values()):  # connected, checked the workers, building
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 130 and err.decode() == "interrupted\n"

@@ -66,6 +66,20 @@ def test_sigint_at_random_moments_exits_130_cleanly(tmp_path):
     assert finished < 5, "no run was interrupted: the moments are too late for this machine"
 
 
+def test_sigint_once_the_command_has_finished_changes_nothing():
+    # while Python shuts down (here: an exit handler, where the interrupt used to be raised; later the
+    # default action, death by SIGINT) a Ctrl-C interrupts nothing: the status is the command's own
+    script = ("import atexit, os, signal, sys, time\n"
+              "from bmdp_mc import cli\n"
+              "atexit.register(lambda: (os.kill(os.getpid(), signal.SIGINT), time.sleep(0.2)))\n"
+              "sys.argv = ['bmdp-mc', 'dfa', 'F a']\n"
+              "cli.entry()\n")
+    done = subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(ROOT)},
+                          capture_output=True, timeout=60)
+    assert (done.returncode, done.stderr.decode()) == (0, "")
+    assert done.stdout.decode().strip()
+
+
 def _square_or_die(x: int) -> int:
     if x < 0:
         os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's out-of-memory killer would
