@@ -30,6 +30,7 @@ _LAZY = {
     "check": "bmdp_mc.checking",
     "check_file": "bmdp_mc.checking",
     "Result": "bmdp_mc.checking",
+    "Failure": "bmdp_mc.checking",
     "plan": "bmdp_mc.planning",
     "Plan": "bmdp_mc.planning",
     "export": "bmdp_mc.io",

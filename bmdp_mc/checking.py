@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Callable, Mapping
 
 import numpy as np
 
-from .errors import BmdpError, ModelLoadError, PropertyError
+from .errors import BmdpError, ModelLoadError, NotCoSafeError, PropertyError
 from .imdp import IMDP, Rewards
 from .io.bmdp_tool import read_bmdp_tool
 from .io.explicit import read_explicit
@@ -43,7 +43,7 @@ from .textfile import read_text
 if TYPE_CHECKING:
     from .product import Product
 
-__all__ = ["ENGINES", "AGREEMENT", "READERS", "Result", "check", "check_model", "check_file", "load_model"]
+__all__ = ["ENGINES", "AGREEMENT", "READERS", "Result", "Failure", "check", "check_model", "check_file", "load_model"]
 
 #: Engines of :func:`check`.
 ENGINES = ("native", "storm", "both")
@@ -185,6 +185,23 @@ class Result:
         return out
 
 
+@dataclass(frozen=True)
+class Failure:
+    """A query of a properties file that could not be checked (:func:`check_file` with ``keep_going``):
+    the query, the ``line`` it starts on and the error's ``message``, which names the file and line."""
+
+    property: Property
+    line: int
+    message: str
+
+    def to_json(self) -> dict:
+        """The query, its line and the error as a JSON-ready dict."""
+        out: dict = {"property": self.property.text, "line": self.line, "error": self.message}
+        if self.property.name is not None:
+            out["name"] = self.property.name
+        return out
+
+
 def load_model(path: str | os.PathLike, constants: Mapping[str, object] | None = None) -> IMDP:
     """Read a model file, the format chosen by its extension (see :data:`READERS`); ``constants`` define
     the undefined constants of a PRISM-language model."""
@@ -255,9 +272,15 @@ def check_file(
     constants: Mapping[str, object] | None = None,
     precision: float | None = None,
     relative: bool | None = None,
-) -> list[Result]:
+    keep_going: bool = False,
+) -> list[Result | Failure]:
     """Check every query of the PRISM properties file ``props`` on the model (loaded once), in file order
-    (``precision``, ``relative`` as in :func:`check`)."""
+    (``precision``, ``relative`` as in :func:`check`).
+
+    A file that does not parse is refused at once. A query that parses but cannot be checked (not
+    co-safe, a label the model lacks, ...) raises its error, prefixed with the file and line; with
+    ``keep_going``, as PRISM does, it becomes a :class:`Failure` in its place and the other queries are
+    checked."""
     start = perf_counter()
     imdp, known = (model, {}) if isinstance(model, IMDP) else _load(model, constants)
     load = 0.0 if imdp is model else perf_counter() - start
@@ -266,11 +289,18 @@ def check_file(
     parsed = read_props_file(props, {**known, **(constants or {})})
     known = {**known, **(constants or {}), **parsed.constants, **parsed.formulas}
     labels = _file_labels(imdp, parsed, known)
-    results = []
-    for prop in parsed.properties:
+    results: list[Result | Failure] = []
+    for prop, line in zip(parsed.properties, parsed.lines):
         tick = perf_counter()
-        result = check_model(imdp, prop, engine=engine, constants=known, labels=labels, precision=precision,
-                             relative=relative)
+        try:
+            result = check_model(imdp, prop, engine=engine, constants=known, labels=labels, precision=precision,
+                                 relative=relative)
+        except BmdpError as exc:
+            exc.args = (f"{props}:{line}: {exc}",) + exc.args[1:]
+            if not keep_going:
+                raise
+            results.append(Failure(prop, line, str(exc)))
+            continue
         seconds = {**result.seconds, "load": load, "total": perf_counter() - tick}
         results.append(dataclasses.replace(result, seconds=seconds))
     return results
@@ -556,7 +586,12 @@ def _product(model: IMDP, prop: Property, labels: Mapping[str, np.ndarray], cons
     base = model.with_labels({name: labels[name] for name in missing}) if missing else model
     from .ltl import parse
 
-    return product_for_formula(base, parse(prop.ltl_path, precedence="prism"))
+    try:
+        formula = parse(prop.ltl_path, precedence="prism")
+    except NotCoSafeError as exc:
+        exc.args = (f"property {prop.text!r}: {exc} of {prop.ltl_path!r} (only co-safe LTL is checked)",)
+        raise
+    return product_for_formula(base, formula)
 
 
 def _states(model: IMDP, prop: Property, formula: StateFormula, constants, labels) -> np.ndarray:

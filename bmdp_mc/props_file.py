@@ -23,7 +23,7 @@ from typing import Mapping
 
 from .errors import PropertyError
 from .properties import Property, parse_property
-from .state_formula import ExpressionParser, StateFormula, Token, constant_value, tokenize
+from .state_formula import ExpressionParser, ExpressionSyntaxError, StateFormula, Token, constant_value, tokenize
 from .textfile import read_text
 
 __all__ = ["PropsFile", "read_props_file", "parse_props"]
@@ -42,12 +42,14 @@ class PropsFile:
     labels : label name -> state formula, the file's own labels in file order.
     constants : values of the file's constants (declared in the file or given).
     formulas : formula name -> expression, the file's ``formula`` definitions.
+    lines : the line each query starts on (1-based), in the order of ``properties``.
     """
 
     properties: tuple[Property, ...]
     labels: dict[str, StateFormula] = field(default_factory=dict)
     constants: dict[str, object] = field(default_factory=dict)
     formulas: dict[str, StateFormula] = field(default_factory=dict)
+    lines: tuple[int, ...] = ()
 
 
 def read_props_file(path: str | os.PathLike, constants: Mapping[str, object] | None = None) -> PropsFile:
@@ -69,14 +71,24 @@ def parse_props(text: str, constants: Mapping[str, object] | None = None, *, sou
     labels: dict[str, StateFormula] = {}
     formulas: dict[str, StateFormula] = {}
     props: list[Property] = []
+    lines: list[int] = []
 
-    def where(pos: int) -> str:
-        return f"{source}:{text.count(chr(10), 0, pos) + 1}"
+    def line(pos: int) -> int:
+        return text.count("\n", 0, pos) + 1
+
+    def located(exc: PropertyError, pos: int) -> PropertyError:
+        """The error at the item starting at ``pos``; a syntax error of the file's own text at its line and column."""
+        if isinstance(exc, ExpressionSyntaxError) and exc.source is text:
+            if exc.position >= len(text.rstrip()):  # the item runs to the end of the file: where it starts
+                return PropertyError(f"{source}:{line(pos)}: {exc.reason}, found the end of the file")
+            column = exc.position - text.rfind("\n", 0, exc.position)
+            return PropertyError(f"{source}:{line(exc.position)}:{column}: {exc.reason}, found {exc.found}")
+        return PropertyError(f"{source}:{line(pos)}: {exc}")
 
     try:
         tokens = tokenize(text)
     except PropertyError as exc:
-        raise PropertyError(f"{source}: {exc}") from None
+        raise located(exc, 0) from None
     parser = ExpressionParser(tokens, text)
     while parser.peek.kind != "end":
         tok = parser.peek
@@ -92,11 +104,12 @@ def parse_props(text: str, constants: Mapping[str, object] | None = None, *, sou
                 labels[name] = formula
             else:
                 props.append(_query(parser, text, known))
+                lines.append(line(tok.pos))
         except PropertyError as exc:
-            raise PropertyError(f"{where(tok.pos)}: {exc}") from None
+            raise located(exc, tok.pos) from None
     if not props:
         raise PropertyError(f"{source}: the properties file has no query")
-    return PropsFile(tuple(props), labels, file_constants, formulas)
+    return PropsFile(tuple(props), labels, file_constants, formulas, tuple(lines))
 
 
 def _constant(parser: ExpressionParser, known: dict, given: dict) -> tuple[str, object]:

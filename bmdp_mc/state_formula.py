@@ -25,8 +25,8 @@ import numpy as np
 
 from .errors import PropertyError
 
-__all__ = ["Token", "tokenize", "ExpressionParser", "StateFormula", "parse_state_formula", "constant_value",
-           "prism_formulas"]
+__all__ = ["Token", "tokenize", "ExpressionParser", "ExpressionSyntaxError", "StateFormula", "parse_state_formula",
+           "constant_value", "prism_formulas"]
 
 _TOKEN = re.compile(
     r"""\s*(?:(?P<num>\d+\.\d*(?:[eE][+-]?\d+)?|\d*\.\d+(?:[eE][+-]?\d+)?|\d+(?:[eE][+-]?\d+)?)
@@ -46,8 +46,18 @@ class Token:
     pos: int
 
 
+class ExpressionSyntaxError(PropertyError):
+    """Text that does not read as an expression: ``reason`` (what was expected), ``found`` (what stands
+    there instead) at offset ``position`` of ``source``, the text read (a query, or a whole file)."""
+
+    def __init__(self, message: str, *, source: str, position: int, reason: str, found: str):
+        super().__init__(message)
+        self.source, self.position, self.reason, self.found = source, position, reason, found
+
+
 def tokenize(text: str) -> list[Token]:
-    """The tokens of ``text`` followed by an ``end`` token; an unknown character is a :class:`PropertyError`."""
+    """The tokens of ``text`` followed by an ``end`` token; an unknown character is an
+    :class:`ExpressionSyntaxError`."""
     tokens, pos = [], 0
     while True:
         while pos < len(text) and text[pos].isspace():
@@ -57,7 +67,9 @@ def tokenize(text: str) -> list[Token]:
             return tokens
         match = _TOKEN.match(text, pos)
         if match is None or match.end() == pos:
-            raise PropertyError(f"unexpected character {text[pos]!r} at column {pos + 1} of {text!r}")
+            raise ExpressionSyntaxError(f"unexpected character {text[pos]!r} at column {pos + 1} of {text!r}",
+                                        source=text, position=pos, reason="unexpected character",
+                                        found=repr(text[pos]))
         kind = match.lastgroup
         value = match[kind]
         start = match.start(kind)
@@ -98,7 +110,8 @@ class ExpressionParser:
     def fail(self, what: str):
         tok = self.peek
         found = "the end" if tok.kind == "end" else repr(tok.text)
-        raise PropertyError(f"cannot parse {self.source.strip()!r}: {what} at column {tok.pos + 1}, found {found}")
+        raise ExpressionSyntaxError(f"cannot parse {self.source.strip()!r}: {what} at column {tok.pos + 1}, found {found}",
+                                    source=self.source, position=tok.pos, reason=what, found=found)
 
     def expression(self, *, relations: bool = True) -> tuple:
         """One expression (``relations=False``: an arithmetic one, as in a step bound ``F<=k-1``)."""

@@ -11,7 +11,7 @@ import bmdp_mc
 from bmdp_mc import cli
 from bmdp_mc.checking import check_file, load_model
 from bmdp_mc.commands.check import parse_constants
-from bmdp_mc.errors import ModelLoadError, PropertyError
+from bmdp_mc.errors import ModelLoadError, NotCoSafeError, PropertyError
 from bmdp_mc.imdp import IMDP
 from bmdp_mc.properties import parse_property
 from bmdp_mc.props_file import parse_props
@@ -246,13 +246,14 @@ def test_props_file_items():
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('Pmax=? [F "a"]\nfoo bar\n', "props:2: .*expected a query"),
+        ('Pmax=? [F "a"]\nfoo bar\n', "^props:2:1: expected a query .*, found 'foo'$"),
+        ('P=? [F "a"]\n  P=? [F $]', "^props:2:10: unexpected character, found '\\$'$"),
         ("const int k;\nPmax=? [F<=k true]", "props:1: undefined constant 'k'"),
         ("const int k = 1.5;\nP=? [F true]", "declared int"),
-        ('Pmax=? [F "a"\n', "props:1: .*close the query"),
+        ('Pmax=? [F "a"\n', "^props:1: expected '\\[path formula\\]' to close the query, found the end of the file$"),
         ("// nothing\n", "has no query"),
         ('P>=2 [F "a"]', "probability bound must be a number in"),
-        ('label "x" = ;\nP=? [F "x"]', "props:1: .*expected a value"),
+        ('label "x" = ;\nP=? [F "x"]', "^props:1:13: expected a value, a variable, a label or '\\(', found ';'$"),
     ],
 )
 def test_bad_props_files(text, message):
@@ -274,6 +275,45 @@ def test_props_file_errors_exit_2_with_one_line(capsys, tmp_path):
     ]:
         status, out, err = run_cli(capsys, *argv)
         assert status == 2 and out == "" and len(err.strip().splitlines()) == 1 and message in err, err
+
+
+def test_props_file_checks_every_query_it_can(capsys, tmp_path):
+    # as PRISM: a query that parses but cannot be checked is reported with its line, the others are checked
+    props = tmp_path / "mixed.props"
+    props.write_text('Pmaxmin=? [ F "target" ]\n\n"inf": Pmax=? [ G F "target" ]\nPmax=? [ F "nowhere" ]\n'
+                     'Pmaxmax=? [ F "target" ]\n')
+    with pytest.raises(NotCoSafeError, match=f"^{props}:3: property 'Pmax=\\? \\[ G F \"target\" \\]': not "
+                       "syntactically co-safe: G at column 1 of 'G F \"target\"'") as info:
+        check_file(ROBOT, props, constants=EPS)
+    assert info.value.operator == "G"
+    rows = check_file(ROBOT, props, constants=EPS, keep_going=True)
+    assert [type(r).__name__ for r in rows] == ["Result", "Failure", "Failure", "Result"]
+    assert [r.line for r in rows[1:3]] == [3, 4] and rows[1].property.name == "inf"
+    assert rows[2].message.startswith(f"{props}:4: ") and "nowhere" in rows[2].message
+    single, alone = tmp_path / "one.props", []
+    for text in ('Pmaxmin=? [ F "target" ]', 'Pmaxmax=? [ F "target" ]'):
+        single.write_text(text)
+        alone.append(check_file(ROBOT, single, constants=EPS)[0].value)
+    assert [rows[0].value, rows[3].value] == alone == [pytest.approx(0.4), pytest.approx(0.6)]
+
+    status, out, err = run_cli(capsys, ROBOT, props, "--const", "eps=0.1")
+    assert status == 2 and err.splitlines() == [f"bmdp-mc check: error: {rows[1].message}",
+                                                f"bmdp-mc check: error: {rows[2].message}"]
+    table = out.splitlines()
+    assert len(table) == 2 + 4 and "states" in table[0]
+    assert table[3].split()[:2] == ["inf", "Pmax=?"] and "not checked (line 3)" in table[3]
+    status, out, err = run_cli(capsys, ROBOT, props, "--const", "eps=0.1", "--json")
+    objects = json.loads(out)
+    assert status == 2 and len(err.splitlines()) == 2
+    assert [o.get("error") for o in objects] == [None, rows[1].message, rows[2].message, None]
+    assert objects[1]["line"] == 3 and objects[1]["name"] == "inf" and objects[0]["value"] == pytest.approx(0.4)
+
+
+def test_a_query_that_is_not_co_safe_names_itself(capsys):
+    status, out, err = run_cli(capsys, ROBOT, 'Pmax=? [ F "target" & G "home" ]', "--const", "eps=0.1")
+    assert status == 2 and out == ""
+    assert err.strip() == ("bmdp-mc check: error: property 'Pmax=? [ F \"target\" & G \"home\" ]': not syntactically "
+                           "co-safe: G at column 14 of 'F \"target\" & G \"home\"' (only co-safe LTL is checked)")
 
 
 def test_props_file_labels_reach_ltl_queries(tmp_path):

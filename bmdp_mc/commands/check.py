@@ -4,7 +4,10 @@
 ``--json`` then prints a list). Native values are certified within ``--precision`` (default 1e-6,
 relative to the value; ``--absolute`` for an absolute bound). Exit status 0, or 1 when ``--engine both``
 finds native and Storm values further apart than ``max(1e-6, 2 * precision)`` relative to the value
-(absolute with ``--absolute``) for some query.
+(absolute with ``--absolute``) for some query. A properties file that does not parse is refused (exit 2,
+naming its line and column); a query in it that parses but cannot be checked (e.g. LTL that is not
+co-safe) is reported on stderr with its line, as PRISM does, the other queries are checked, and the
+exit status is 2.
 """
 
 from __future__ import annotations
@@ -13,10 +16,11 @@ import argparse
 import json
 import math
 import re
+import sys
 from pathlib import Path
 
-from ..checking import AGREEMENT, ENGINES, Result, check, check_file
-from ..errors import PropertyError
+from ..checking import AGREEMENT, ENGINES, Failure, Result, check, check_file
+from ..errors import PropertyError, message_lines
 from .argtypes import positive_float
 
 __all__ = ["register", "run", "parse_constants"]
@@ -82,15 +86,22 @@ def _is_file(text: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``check``; 1 when a Storm cross-check disagrees, else 0."""
+    """Run ``check``; 2 when a query of a properties file could not be checked (the others are), else 1
+    when a Storm cross-check disagrees, else 0."""
     constants = parse_constants(args.const)
     if _is_file(args.prop):
-        results = check_file(args.model, args.prop, engine=args.engine, constants=constants,
-                             precision=args.precision, relative=args.relative)
+        rows = check_file(args.model, args.prop, engine=args.engine, constants=constants,
+                          precision=args.precision, relative=args.relative, keep_going=True)
         if args.json:
-            print(json.dumps([{"model": str(args.model), **_json(r)} for r in results]))
+            print(json.dumps([{"model": str(args.model), **_json(r)} for r in rows]))
         else:
-            print(_table(str(args.model), results))
+            print(_table(str(args.model), rows))
+        failures = [r for r in rows if isinstance(r, Failure)]
+        for failure in failures:
+            print(f"bmdp-mc check: error: {message_lines(failure.message)}", file=sys.stderr)
+        results = [r for r in rows if isinstance(r, Result)]
+        if failures:
+            return 2
     else:
         results = [check(args.model, args.prop, engine=args.engine, constants=constants,
                          precision=args.precision, relative=args.relative)]
@@ -101,16 +112,21 @@ def run(args: argparse.Namespace) -> int:
     return 1 if any(r.agrees is False for r in results) else 0
 
 
-def _json(result: Result) -> dict:
+def _json(result: Result | Failure) -> dict:
     """``to_json`` with infinite values (expected rewards where the target is missed) as the string ``"inf"``:
     strict JSON has no infinity."""
     return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in result.to_json().items()}
 
 
-def _table(model: str, results: list[Result]) -> str:
-    base = results[0].model if results[0].product is None else results[0].product.model
+def _table(model: str, results: list[Result | Failure]) -> str:
     rows = [("name", "property", "lower", "upper", "value", "error", "storm")]
+    base = None
     for r in results:
+        if isinstance(r, Failure):
+            rows.append((r.property.name or "", r.property.text, "-", "-", f"not checked (line {r.line})", "-", ""))
+            continue
+        if base is None:
+            base = r.model if r.product is None else r.product.model
         storm = "" if r.comparison is None else (
             f"{r.comparison}: {'agree' if r.agrees else 'DISAGREE'} ({_difference(r)})"
         )
@@ -120,9 +136,10 @@ def _table(model: str, results: list[Result]) -> str:
         error = "" if r.error_bound is None else f"{r.error_bound:.1e}"
         rows.append((r.name or "", r.property.text, f"{r.lower:.10g}", f"{r.upper:.10g}", value, error, storm))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = [f"model      {model}: {base.num_states} states, {base.num_choices} choices, {base.num_transitions} transitions"]
+    lines = [f"model      {model}" + ("" if base is None else
+                                          f": {base.num_states} states, {base.num_choices} choices, {base.num_transitions} transitions")]
     lines += ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
-    if any(r.converged is False for r in results):
+    if any(isinstance(r, Result) and r.converged is False for r in results):
         lines.append("warning    the solver stopped before certifying the precision for some query (see error)")
     return "\n".join(lines)
 
