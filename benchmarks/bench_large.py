@@ -1,15 +1,18 @@
 """Benchmark of large warehouses: build on the process pool and on a Dask LocalCluster, side by side.
 
 Usage: ``python3 benchmarks/bench_large.py [--sizes 20 50 100] [--seed 1] [--schedulers pool local]
-[--workers 2] [--runs 100] [--density 750] [--out DIR]``
+[--workers 2] [--runs 100] [--density 750] [--out DIR] [--build-only SIZE ...]``
 
 Per size the map is ``models/warehouse.json`` at 20 and ``bmdp-mc workspace warehouse --size N --seed S``
 otherwise. Per (size, scheduler) one fresh Python process builds the abstraction (``pool``:
 ``jobs=workers``; ``local``: a LocalCluster of ``workers`` processes with one thread each, its start-up
 included in the wall time), saves it, loads it back, plans phiG and phiS and simulates ``runs`` runs
-of each pessimistic policy. Reported: triangles, chain nodes, build wall and CPU time (all processes),
-peak RSS of the main process and of the largest worker, file size, load time, per task the plan time
-and the simulated success rate. Prints a Markdown table; the raw rows go to ``DIR/bench_large.json``.
+of each pessimistic policy (not for the ``--build-only`` sizes). Reported: triangles, chain nodes,
+transitions, build wall and CPU time (all processes), peak RSS of the main process and of the largest
+worker, file size, load time, per task the policy time (DFA, product and both optimal solves, after a
+warm-up plan that loads the LTL parser and the compiled kernels, as the main job does) and the whole
+plan's (with the evaluation of the fixed policies), the pessimistic lower bound at the start and the
+simulated success rate. Prints a Markdown table; the raw rows go to ``DIR/bench_large.json``.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from bmdp_mc.planning import plan
 from bmdp_mc.simulation import simulate
 
 workspace, scheduler, workers, runs, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
-density = float(sys.argv[6])
+density, planned = float(sys.argv[6]), sys.argv[7] == "plan"
 
 
 def usage():
@@ -62,10 +65,13 @@ if __name__ == "__main__":
     row = {"triangles": a.num_triangles, "nodes": int(a.nodes.shape[0]), "transitions": a.imdp.num_transitions,
            "wall": wall, "cpu": main_cpu + worker_cpu, "file_mb": os.path.getsize(out) / 2**20,
            "load": load_seconds}
-    for index, (name, spec) in enumerate(SPECS.items()):
+    if planned:  # the LTL parser and the compiled kernels loaded outside the timed plans, as in the main job
+        plan(a, f"F {a.triangulation.region_names[0]}", kernels="numba")
+    for index, (name, spec) in enumerate(SPECS.items() if planned else ()):
         t = time.perf_counter()
-        result = plan(a, spec)
+        result = plan(a, spec, kernels="numba")
         row[f"{name}_plan"] = time.perf_counter() - t
+        row[f"{name}_policy"] = result.policy_seconds
         row[f"{name}_lower"] = result.pessimistic["lower"]
         row[f"{name}_success"] = simulate(a, result, runs=runs, seed=index).summary()["success_rate"]
     row["rss_main_mb"], row["rss_worker_mb"] = usage()[1], worker_rss
@@ -73,11 +79,12 @@ if __name__ == "__main__":
 """
 
 
-def measure(workspace: Path, scheduler: str, workers: int, runs: int, out: Path, density: float) -> dict:
-    """One build, load, plans and simulations in a fresh interpreter; returns its measurements."""
+def measure(workspace: Path, scheduler: str, workers: int, runs: int, out: Path, density: float,
+            planned: bool = True) -> dict:
+    """One build, load, and (``planned``) plans and simulations in a fresh interpreter; returns its measurements."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     done = subprocess.run([sys.executable, "-c", _RUN, str(workspace), scheduler, str(workers), str(runs), str(out),
-                           str(density)],
+                           str(density), "plan" if planned else "build"],
                           check=True, capture_output=True, text=True, cwd=ROOT, env=env)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -102,21 +109,27 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--density", type=float, default=750.0)
     parser.add_argument("--out", type=Path, default=Path("bench-large"))
+    parser.add_argument("--build-only", type=int, nargs="*", default=[], metavar="SIZE",
+                        help="sizes only built and loaded, not planned (maps whose plans exceed this machine's memory)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    print("| size | scheduler | triangles | chain nodes | build wall s | CPU s | peak RSS main / worker MB | file MB "
-          "| load s | phiG plan s | phiG success | phiS plan s | phiS success |")
-    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| size | scheduler | workers | triangles | chain nodes | transitions | build wall s | CPU s "
+          "| peak RSS main / worker MB | file MB | load s | phiG policy / plan s | phiG lower | phiG success "
+          "| phiS policy / plan s | phiS lower | phiS success |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for size in args.sizes:
         ws = workspace_file(size, args.seed, args.out)
         for scheduler in args.schedulers:
-            r = measure(ws, scheduler, args.workers, args.runs, args.out / f"{size}-{scheduler}.npz", args.density)
-            rows.append({"size": size, "scheduler": scheduler, **r})
-            print(f"| {size} | {scheduler} | {r['triangles']} | {r['nodes']} | {r['wall']:.1f} | {r['cpu']:.1f} | "
-                  f"{r['rss_main_mb']:.0f} / {r['rss_worker_mb']:.0f} | {r['file_mb']:.1f} | {r['load']:.2f} | "
-                  f"{r['phiG_plan']:.2f} | {r['phiG_success']:.3f} | {r['phiS_plan']:.2f} | {r['phiS_success']:.3f} |",
-                  flush=True)
+            planned = size not in args.build_only
+            r = measure(ws, scheduler, args.workers, args.runs, args.out / f"{size}-{scheduler}.npz", args.density,
+                        planned)
+            rows.append({"size": size, "scheduler": scheduler, "workers": args.workers, **r})
+            tasks = "".join(f" {r[f'{n}_policy']:.2f} / {r[f'{n}_plan']:.1f} | {r[f'{n}_lower']:.4f} | "
+                            f"{r[f'{n}_success']:.3f} |" if planned else " - | - | - |" for n in ("phiG", "phiS"))
+            print(f"| {size} | {scheduler} | {args.workers} | {r['triangles']} | {r['nodes']} | {r['transitions']} | "
+                  f"{r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_main_mb']:.0f} / {r['rss_worker_mb']:.0f} | "
+                  f"{r['file_mb']:.1f} | {r['load']:.2f} |{tasks}", flush=True)
     (args.out / "bench_large.json").write_text(json.dumps(rows, indent=1) + "\n")
 
 
