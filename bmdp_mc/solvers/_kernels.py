@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -34,8 +35,13 @@ BLOCKS = 2
 _compiled: SimpleNamespace | None = None
 _ORDER = ("_sort_segment", "weights", "_resorted_value", "sweep", "_blocks", "_sweep_blocks", "run", "gap_met",
           "run_interval", "distributions", "optimal_support", "attractor", "almost_sure")
-#: The kernels whose loops over blocks run in parallel threads.
-_PARALLEL = ("_sweep_blocks",)
+#: The kernels compiled with ``parallel=True``: the loop over blocks runs in parallel threads, and the drivers
+#: that call it are compiled the same way, since numba's cache gives back a function without ``parallel``
+#: that calls one with it wrongly from its second specialisation on (a segmentation fault on loading it:
+#: numba issues 8578 and 10184).
+_PARALLEL = ("_sweep_blocks", "run", "run_interval")
+#: What numba says when it compiles those drivers, which have no parallel loop of their own.
+_NO_PARALLEL_LOOP = r"\s*The keyword argument 'parallel=True' was specified but no transformation"
 prange = range  # numba's prange once compiled
 
 
@@ -54,6 +60,7 @@ def compiled() -> SimpleNamespace:
 
         g = globals()
         g["prange"] = numba.prange
+        warnings.filterwarnings("ignore", message=_NO_PARALLEL_LOOP, category=numba.NumbaPerformanceWarning)
         for name in _ORDER:  # callees first: numba resolves the globals a function calls when compiling it
             g[name] = numba.njit(cache=True, nogil=True, parallel=name in _PARALLEL)(g[name])
         _compiled = SimpleNamespace(**{name: g[name] for name in _ORDER})
