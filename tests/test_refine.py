@@ -11,7 +11,7 @@ import pytest
 
 from bmdp_mc.abstraction import build, load
 from bmdp_mc.abstraction.build import entry_states
-from bmdp_mc.abstraction.intervals import assemble_imdp
+from bmdp_mc.abstraction.intervals import Rows, assemble_imdp
 from bmdp_mc.abstraction.refinement import refine, refine_rounds, split, split_scores
 from bmdp_mc.abstraction.validate import validate
 from bmdp_mc.cli import main
@@ -85,7 +85,7 @@ def test_split_equals_recomputing_every_triangle(rounds):
     A = rounds[-1][0]
     assert int(A.options["refined"]) == sum(r.splits for _, _, r in rounds)
     live = [q for q in range(A.num_triangles) if A.actions(q)]
-    intervals, start = [[] for _ in range(A.num_triangles)], None
+    intervals, start = [Rows.pack([]) for _ in range(A.num_triangles)], None
     for q, rows, first in module._recompute(*module._recompute_args(A, A.states, live, A.start_radius)):
         intervals[q] = rows
         start = first if first is not None else start

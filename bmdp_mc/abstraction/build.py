@@ -30,7 +30,7 @@ from .entry import (
     domain_planes, edge_breaks, edge_coordinates, entry_limits, entry_samples, fine_lattice, interval_samples,
     landing_solve, point_limits, start_samples, state_intervals,
 )
-from .intervals import FAILURE_LABEL, UNRESOLVED_LABEL, assemble_imdp
+from .intervals import FAILURE_LABEL, UNRESOLVED_LABEL, Rows, assemble_imdp
 from .model import Abstraction, EntryStates
 
 __all__ = [
@@ -110,10 +110,10 @@ def _solve_triangles(
     geoms: list[TriangleGeometry], states: list[list[tuple[int, float, float]]], free: object, h: float,
     sigma: float, umax: float, directions: int, delta: float, failure: int, unresolved: int,
     start: tuple[int, np.ndarray] | None, first: int,
-) -> tuple[list, list, list, list]:
+) -> tuple[list, list, list, Rows | None]:
     """Worker: per triangle of a batch (``first`` numbers them) its coarse nodes, per action the
-    nodes' control directions, per entry state (``states[t]``: (edge, lo, hi)) and action the
-    (successors, lo, hi) intervals, and those of the start state when ``start = (t, point)`` is in it."""
+    nodes' control directions, the intervals of its entry states' choices (``states[t]``: (edge, lo, hi)),
+    packed (:class:`~.intervals.Rows`), and those of the start state when ``start = (t, point)`` is in it."""
     origin = np.array(ORIGIN) * h
     domains = [domain_corners(g.corners, g.interior, delta) for g in geoms]
     chains = [triangle_chain(d, h=h, sigma=sigma, umax=umax, directions=directions, origin=tuple(origin))
@@ -133,7 +133,7 @@ def _solve_triangles(
         nodes.append(chain.nodes)
         policies.append(done)
         if not edges:
-            intervals.append([])
+            intervals.append(Rows.pack([]))
             continue
         here = (start[1], START_RADIUS) if start is not None and start[0] == t else None
         rows, first_rows = triangle_intervals(g, chain.nodes, done, states[t], free, here, h=h, sigma=sigma, umax=umax,
@@ -147,17 +147,19 @@ def _solve_triangles(
 def triangle_intervals(geom: TriangleGeometry, nodes: np.ndarray, policies: list[np.ndarray],
                        states: list[tuple[int, float, float]], free: object, start: tuple[np.ndarray, float] | None,
                        *, h: float, sigma: float, umax: float, directions: int, delta: float, failure: int,
-                       unresolved: int) -> tuple[list, list | None]:
+                       unresolved: int) -> tuple[Rows, Rows | None]:
     """The intervals of one triangle from its controllers (direction indices ``policies`` at its coarse
-    ``nodes``): per entry state (``states``: (edge, lo, hi)) the :func:`entry_rows`, and with ``start`` =
-    (point, radius) the :func:`point_rows` of a start state there (else None)."""
+    ``nodes``): the :func:`entry_rows` of its entry states (``states``: (edge, lo, hi)), one after the
+    other, and with ``start`` = (point, radius) the :func:`point_rows` of a start state there (else None)."""
     dom = domain_corners(geom.corners, geom.interior, delta)
     solved = landings(dom, nodes, geom, policies, free, h=h, sigma=sigma, umax=umax, directions=directions,
                       failure=failure, unresolved=unresolved)
     coordinates = edge_coordinates(solved[0].points, geom.corners) if solved else None
-    rows = [entry_rows(solved, geom, free, e, lo, hi, delta, h / FACTOR, failure, unresolved, coordinates)
-            for e, lo, hi in states]
-    first = None if start is None else point_rows(solved, geom, free, start[0], h, failure, unresolved, start[1])
+    rows = Rows.pack(row for e, lo, hi in states
+                     for row in entry_rows(solved, geom, free, e, lo, hi, delta, h / FACTOR, failure, unresolved,
+                                           coordinates))
+    first = None if start is None else Rows.pack(point_rows(solved, geom, free, start[0], h, failure, unresolved,
+                                                            start[1]))
     return rows, first
 
 

@@ -7,7 +7,8 @@ by construction; successors no node reaches are left out and zero lower bounds s
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Iterable, Sequence
 
 import numpy as np
 
@@ -17,7 +18,7 @@ if TYPE_CHECKING:
     from ..triangulation import Triangulation
     from .model import EntryStates
 
-__all__ = ["FAILURE_LABEL", "UNRESOLVED_LABEL", "ABSORB_ACTION", "IDLE_ACTION", "action_name", "assemble_imdp"]
+__all__ = ["FAILURE_LABEL", "UNRESOLVED_LABEL", "ABSORB_ACTION", "IDLE_ACTION", "action_name", "Rows", "assemble_imdp"]
 
 #: Label of the absorbing failure state.
 FAILURE_LABEL = "failure"
@@ -34,65 +35,124 @@ def action_name(target: int) -> str:
     return f"go{target}"
 
 
+@dataclass(frozen=True, eq=False)
+class Rows:
+    """The intervals of a sequence of choices, flat: choice ``i`` has ``lengths[i]`` branches, the next ones
+    of ``successors``, ``lower`` and ``upper``. Workers return their triangles' intervals in this form (a
+    few arrays per triangle, not three per choice)."""
+
+    lengths: np.ndarray
+    successors: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def pack(cls, rows: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> "Rows":
+        """The rows ``(successors, lo, hi)`` of the choices, in order."""
+        rows = list(rows)
+        if not rows:
+            return cls(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+        succ, lo, hi = zip(*rows)
+        return cls(np.array([len(x) for x in succ], dtype=np.int64), np.concatenate(succ), np.concatenate(lo),
+                   np.concatenate(hi))
+
+    @classmethod
+    def join(cls, blocks: Sequence["Rows"]) -> "Rows":
+        """The choices of ``blocks``, one block after the other."""
+        if not blocks:
+            return cls.pack([])
+        return cls(*(np.concatenate([getattr(b, f) for b in blocks]) for f in ("lengths", "successors", "lower", "upper")))
+
+    @property
+    def num_choices(self) -> int:
+        return len(self.lengths)
+
+    def rows(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The ``(successors, lo, hi)`` of each choice (views)."""
+        ends = np.cumsum(self.lengths).tolist()
+        starts = [0] + ends[:-1]
+        return [(self.successors[a:b], self.lower[a:b], self.upper[a:b]) for a, b in zip(starts, ends)]
+
+
+def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(a, a + c) for a, c in zip(starts, counts)])``."""
+    counts = np.asarray(counts, dtype=np.int64)
+    ends = np.cumsum(counts)
+    return np.repeat(np.asarray(starts, dtype=np.int64) - ends + counts, counts) + np.arange(int(ends[-1]) if len(ends) else 0)
+
+
 def assemble_imdp(
     tri: "Triangulation",
     choice_targets: list[list[int]],
     states: "EntryStates",
-    intervals: list[list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]]],
-    start_intervals: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    intervals: Sequence[Rows],
+    start_intervals: Rows,
     start_triangle: int,
 ) -> IMDP:
     """The interval MDP over the entry states (in their order), then the start state, the failure
     state and the unresolved state (both absorbing).
 
     ``choice_targets[q]`` lists the local target edges of triangle ``q`` (empty: the ``idle`` action),
-    ``intervals[q][i][j]`` the (successors, lo, hi) of the j-th choice of the i-th entry state of ``q``,
-    ``start_intervals[j]`` those of the start state (in the triangle ``start_triangle``).
+    ``intervals[q]`` the rows of the choices of the entry states of ``q`` (state by state, in their order,
+    each state's in the order of ``choice_targets[q]``), ``start_intervals`` those of the start state (in
+    the triangle ``start_triangle``; none for the ``idle`` action). Action indices are numbered by first
+    appearance along the choices.
     """
     count = len(states.triangle)
     failure = count + 1
-    names: dict[str, int] = {}
-    choice_offsets, branch_offsets = [0], [0]
-    successors, lower, upper, actions = [], [], [], []
-
-    def add(name: str, succ: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        actions.append(names.setdefault(name, len(names)))
-        successors.append(succ)
-        lower.append(lo)
-        upper.append(hi)
-        branch_offsets.append(branch_offsets[-1] + len(succ))
-
+    n = tri.num_triangles
+    k = np.array([len(t) for t in choice_targets], dtype=np.int64)
+    blocks = Rows.join(list(intervals))
+    # each entry state's choices inside ``blocks``: triangle after triangle, state after state
+    owner = np.asarray(states.triangle, dtype=np.int64)
+    per_triangle = np.bincount(owner, minlength=n)
+    if np.any(k[owner] == 0) or blocks.num_choices != int(per_triangle @ k):
+        raise ValueError("the intervals do not have one row per entry state and target edge")
+    order = np.argsort(owner, kind="stable")
+    rank = np.empty(count, dtype=np.int64)
+    rank[order] = np.arange(count)  # position of each state in triangle-major order
+    first_choice = np.concatenate([[0], np.cumsum(k[owner[order]])])[rank]
+    choices = _ragged(first_choice, k[owner])
     one = np.ones(1)
+    idle = k[start_triangle] == 0
+    start = Rows(np.ones(1, dtype=np.int64), np.array([failure]), one, one) if idle else start_intervals
+    absorb = Rows(np.ones(2, dtype=np.int64), np.array([failure, failure + 1]), np.ones(2), np.ones(2))
+    if np.array_equal(choices, np.arange(len(choices))):
+        entry = blocks
+    else:
+        offsets = np.concatenate([[0], np.cumsum(blocks.lengths)])
+        branches = _ragged(offsets[choices], blocks.lengths[choices])
+        entry = Rows(blocks.lengths[choices], blocks.successors[branches], blocks.lower[branches],
+                     blocks.upper[branches])
+    rows = Rows.join([entry, start, absorb])
 
-    def add_state(q: int, rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> None:
-        if not choice_targets[q]:
-            add(IDLE_ACTION, np.array([failure]), one, one)
-        for edge, interval in zip(choice_targets[q], rows):
-            add(action_name(int(tri.neighbors[q, edge])), *interval)
-        choice_offsets.append(len(actions))
+    # action per choice: the neighbour aimed at (>= 0), idle (-1), absorb (-2)
+    aims = [tri.neighbors[q, t].astype(np.int64) for q, t in enumerate(choice_targets)]
+    flat = np.concatenate(aims) if aims else np.zeros(0, dtype=np.int64)
+    aim_start = np.concatenate([[0], np.cumsum(k)])[:-1]
+    keys = np.concatenate([flat[_ragged(aim_start[owner], k[owner])],
+                           [-1] if idle else flat[aim_start[start_triangle]: aim_start[start_triangle] + k[start_triangle]],
+                           [-2, -2]])
+    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    appearance = np.argsort(first, kind="stable")
+    number = np.empty(len(unique), dtype=np.int64)
+    number[appearance] = np.arange(len(unique))
+    special = {-1: IDLE_ACTION, -2: ABSORB_ACTION}
+    names = tuple(special.get(int(key), action_name(int(key))) for key in unique[appearance])
 
-    position = np.zeros(tri.num_triangles, dtype=np.int64)
-    for s in range(count):
-        q = int(states.triangle[s])
-        add_state(q, intervals[q][position[q]])
-        position[q] += 1
-    add_state(start_triangle, start_intervals)
-    for _ in range(2):
-        add(ABSORB_ACTION, np.array([failure + _]), one, one)
-        choice_offsets.append(len(actions))
-
-    owner = np.append(states.triangle, [start_triangle])
-    labels = {name: np.concatenate([tri.region[owner] == i, [False, False]]) for i, name in enumerate(tri.region_names)}
+    choice_counts = np.concatenate([k[owner], [1 if idle else k[start_triangle]], [1, 1]])
+    state_owner = np.append(owner, [start_triangle])
+    labels = {name: np.concatenate([tri.region[state_owner] == i, [False, False]]) for i, name in enumerate(tri.region_names)}
     labels[FAILURE_LABEL] = np.concatenate([np.zeros(count + 1, dtype=bool), [True, False]])
     labels[UNRESOLVED_LABEL] = np.concatenate([np.zeros(count + 2, dtype=bool), [True]])
     return IMDP(
-        choice_offsets=np.array(choice_offsets),
-        branch_offsets=np.array(branch_offsets),
-        successors=np.concatenate(successors),
-        lower=np.concatenate(lower),
-        upper=np.concatenate(upper),
-        action_names=tuple(names),
-        choice_actions=np.array(actions),
+        choice_offsets=np.concatenate([[0], np.cumsum(choice_counts)]),
+        branch_offsets=np.concatenate([[0], np.cumsum(rows.lengths)]),
+        successors=rows.successors,
+        lower=rows.lower,
+        upper=rows.upper,
+        action_names=names,
+        choice_actions=number[inverse.ravel()],
         labels=labels,
         initial=count,
     )

@@ -45,7 +45,7 @@ from ..numerics import one_blas_thread
 from ..parallel import parallel_map
 from .build import entry_states, triangle_geometry, triangle_intervals
 from .entry import FACTOR, MIN_START_RADIUS
-from .intervals import assemble_imdp
+from .intervals import Rows, assemble_imdp
 from .model import Abstraction, EntryStates
 
 __all__ = ["MIN_SEGMENT", "PER_ROUND", "Round", "refine", "refine_rounds", "split_scores", "split"]
@@ -324,11 +324,12 @@ def split(abstraction: Abstraction, chosen: np.ndarray, *, jobs: int | None = No
     states = entry_states(tri, h, breaks)
     renumber = _renumbering(A.states, states)
     q0 = A.start_triangle
-    intervals: list[list] = [[] for _ in range(A.num_triangles)]  # the changed ones are recomputed below
+    kept: list[list] = [[] for _ in range(A.num_triangles)]  # the changed ones are recomputed below
     for s, q in enumerate(A.states.triangle.tolist()):
         if q not in changed:
-            intervals[q].append(_renumbered_rows(A, s, renumber))
-    start_rows = _renumbered_rows(A, A.start_state, renumber)
+            kept[q] += _renumbered_rows(A, s, renumber)
+    intervals = [Rows.pack(rows) for rows in kept]
+    start_rows = Rows.pack(_renumbered_rows(A, A.start_state, renumber))
     order = sorted(changed)
     tasks = [(_recompute_args(A, states, order[i: i + TASK], radius),) for i in range(0, len(order), TASK)]
     for out in parallel_map(_recompute_star, tasks, jobs=1 if len(tasks) == 1 else jobs):
