@@ -280,3 +280,16 @@ def test_monte_carlo_validation_at_entry_and_interior_points(small, tmp_path, ca
     code = main(["validate", str(path), "--pairs", "3", "--paths", "200", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code in (0, 1) and {"share_inside_entry", "share_inside_interior", "checks"} <= set(out)
+
+
+def test_rows_pack_and_join_keep_every_choice_in_order():
+    from bmdp_mc.abstraction.intervals import Rows
+
+    rows = [(np.array([3, 1]), np.array([0.1, 0.2]), np.array([0.5, 0.9])), (np.array([7]), np.ones(1), np.ones(1))]
+    a, b = Rows.pack(rows[:1]), Rows.pack(rows[1:])
+    blocks = [a, Rows.pack([]), b]
+    joined = Rows.join(blocks)
+    assert blocks == [None, None, None]  # emptied: each block given back once copied
+    assert joined.lengths.tolist() == [2, 1] and joined.successors.tolist() == [3, 1, 7]
+    assert joined.lower.tolist() == [0.1, 0.2, 1.0] and joined.upper.tolist() == [0.5, 0.9, 1.0]
+    assert joined.successors.dtype == np.int64 and Rows.join([]).num_choices == 0

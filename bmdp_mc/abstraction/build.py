@@ -286,6 +286,7 @@ def build(
     policies = [x for out in outputs for x in out[1]]
     intervals = [x for out in outputs for x in out[2]]
     start_rows = next(out[3] for out in outputs if out[3] is not None)
+    del outputs  # the intervals' blocks are held by ``intervals`` alone: assembling gives each back once copied
 
     targets = [[k for k in range(3) if tri.neighbors[q, k] >= 0] for q in range(n)]
     imdp = assemble_imdp(tri, targets, states, intervals, start_rows, q0)

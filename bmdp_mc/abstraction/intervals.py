@@ -8,7 +8,7 @@ by construction; successors no node reaches are left out and zero lower bounds s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterable, Sequence
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
@@ -57,21 +57,26 @@ class Rows:
                    np.concatenate(hi))
 
     @classmethod
-    def join(cls, blocks: Sequence["Rows"]) -> "Rows":
-        """The choices of ``blocks``, one block after the other."""
-        if not blocks:
-            return cls.pack([])
-        return cls(*(np.concatenate([getattr(b, f) for b in blocks]) for f in ("lengths", "successors", "lower", "upper")))
+    def join(cls, blocks: list["Rows | None"]) -> "Rows":
+        """The choices of ``blocks``, one block after the other. Empties the list as it copies (each entry
+        set to None), so that a block's memory is given back once it is copied, where nothing else holds it."""
+        sizes = [(len(b.lengths), len(b.successors)) for b in blocks]
+        choices, branches = (sum(x) for x in zip(*sizes)) if sizes else (0, 0)
+        out = cls(np.empty(choices, dtype=np.int64), np.empty(branches, dtype=np.int64), np.empty(branches),
+                  np.empty(branches))
+        c = b = 0
+        for i, (dc, db) in enumerate(sizes):
+            block, blocks[i] = blocks[i], None
+            out.lengths[c: c + dc] = block.lengths
+            out.successors[b: b + db] = block.successors
+            out.lower[b: b + db] = block.lower
+            out.upper[b: b + db] = block.upper
+            c, b = c + dc, b + db
+        return out
 
     @property
     def num_choices(self) -> int:
         return len(self.lengths)
-
-    def rows(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """The ``(successors, lo, hi)`` of each choice (views)."""
-        ends = np.cumsum(self.lengths).tolist()
-        starts = [0] + ends[:-1]
-        return [(self.successors[a:b], self.lower[a:b], self.upper[a:b]) for a, b in zip(starts, ends)]
 
 
 def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -85,7 +90,7 @@ def assemble_imdp(
     tri: "Triangulation",
     choice_targets: list[list[int]],
     states: "EntryStates",
-    intervals: Sequence[Rows],
+    intervals: list[Rows],
     start_intervals: Rows,
     start_triangle: int,
 ) -> IMDP:
@@ -94,37 +99,27 @@ def assemble_imdp(
 
     ``choice_targets[q]`` lists the local target edges of triangle ``q`` (empty: the ``idle`` action),
     ``intervals[q]`` the rows of the choices of the entry states of ``q`` (state by state, in their order,
-    each state's in the order of ``choice_targets[q]``), ``start_intervals`` those of the start state (in
-    the triangle ``start_triangle``; none for the ``idle`` action). Action indices are numbered by first
+    each state's in the order of ``choice_targets[q]``; the list is emptied, so that each block's memory is
+    given back once it is copied), ``start_intervals`` those of the start state (in the triangle
+    ``start_triangle``; not read for the ``idle`` action). The entry states are numbered triangle after
+    triangle (as :func:`~.build.entry_states` numbers them). Action indices are numbered by first
     appearance along the choices.
     """
     count = len(states.triangle)
     failure = count + 1
-    n = tri.num_triangles
     k = np.array([len(t) for t in choice_targets], dtype=np.int64)
-    blocks = Rows.join(list(intervals))
-    # each entry state's choices inside ``blocks``: triangle after triangle, state after state
     owner = np.asarray(states.triangle, dtype=np.int64)
-    per_triangle = np.bincount(owner, minlength=n)
-    if np.any(k[owner] == 0) or blocks.num_choices != int(per_triangle @ k):
+    if np.any(np.diff(owner) < 0) or np.any(k[owner] == 0):
+        raise ValueError("entry states must be numbered triangle after triangle, on edges with a neighbour")
+    if sum(r.num_choices for r in intervals) != int(k[owner].sum()):
         raise ValueError("the intervals do not have one row per entry state and target edge")
-    order = np.argsort(owner, kind="stable")
-    rank = np.empty(count, dtype=np.int64)
-    rank[order] = np.arange(count)  # position of each state in triangle-major order
-    first_choice = np.concatenate([[0], np.cumsum(k[owner[order]])])[rank]
-    choices = _ragged(first_choice, k[owner])
-    one = np.ones(1)
     idle = k[start_triangle] == 0
+    one = np.ones(1)
     start = Rows(np.ones(1, dtype=np.int64), np.array([failure]), one, one) if idle else start_intervals
     absorb = Rows(np.ones(2, dtype=np.int64), np.array([failure, failure + 1]), np.ones(2), np.ones(2))
-    if np.array_equal(choices, np.arange(len(choices))):
-        entry = blocks
-    else:
-        offsets = np.concatenate([[0], np.cumsum(blocks.lengths)])
-        branches = _ragged(offsets[choices], blocks.lengths[choices])
-        entry = Rows(blocks.lengths[choices], blocks.successors[branches], blocks.lower[branches],
-                     blocks.upper[branches])
-    rows = Rows.join([entry, start, absorb])
+    blocks = intervals + [start, absorb]
+    intervals.clear()  # the blocks are now held by ``blocks`` only, which the join empties
+    rows = Rows.join(blocks)
 
     # action per choice: the neighbour aimed at (>= 0), idle (-1), absorb (-2)
     aims = [tri.neighbors[q, t].astype(np.int64) for q, t in enumerate(choice_targets)]
