@@ -8,8 +8,9 @@ otherwise. Per (size, scheduler) one fresh Python process builds the abstraction
 ``jobs=workers``; ``local``: a LocalCluster of ``workers`` processes with one thread each, its start-up
 included in the wall time), saves it, loads it back, plans phiG and phiS and simulates ``runs`` runs
 of each pessimistic policy (not for the ``--build-only`` sizes). Reported: triangles, chain nodes,
-transitions, build wall and CPU time (all processes), peak RSS of the main process and of the largest
-worker, file size, load time, per task the policy time (DFA, product and both optimal solves, after a
+transitions, build wall and CPU time (all processes), the build's peak RSS in the main process and in
+the largest worker, the main process's peak over the whole row (with saving, loading and the plans), file
+size, load time, per task the policy time (DFA, product and both optimal solves, after a
 warm-up plan that loads the LTL parser and the compiled kernels, as the main job does) and the whole
 plan's (with the evaluation of the fixed policies), the pessimistic lower bound at the start and the
 simulated success rate. Prints a Markdown table; the raw rows go to ``DIR/bench_large.json``.
@@ -57,7 +58,7 @@ if __name__ == "__main__":
         kids = resource.getrusage(resource.RUSAGE_CHILDREN)
         worker_cpu, worker_rss = kids.ru_utime + kids.ru_stime, kids.ru_maxrss / 1024
     wall = time.perf_counter() - started
-    main_cpu, _ = usage()
+    main_cpu, build_rss = usage()  # the build's peak, before saving and loading the file
     a.save(out)
     t = time.perf_counter()
     a = load(out)
@@ -74,7 +75,8 @@ if __name__ == "__main__":
         row[f"{name}_policy"] = result.policy_seconds
         row[f"{name}_lower"] = result.pessimistic["lower"]
         row[f"{name}_success"] = simulate(a, result, runs=runs, seed=index).summary()["success_rate"]
-    row["rss_main_mb"], row["rss_worker_mb"] = usage()[1], worker_rss
+    row["rss_main_mb"], row["rss_worker_mb"] = build_rss, worker_rss
+    row["rss_total_mb"] = usage()[1]
     print(json.dumps(row))
 """
 
@@ -115,9 +117,9 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     print("| size | scheduler | workers | triangles | chain nodes | transitions | build wall s | CPU s "
-          "| peak RSS main / worker MB | file MB | load s | phiG policy / plan s | phiG lower | phiG success "
+          "| build peak RSS main / worker MB | row peak RSS MB | file MB | load s | phiG policy / plan s | phiG lower | phiG success "
           "| phiS policy / plan s | phiS lower | phiS success |")
-    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for size in args.sizes:
         ws = workspace_file(size, args.seed, args.out)
         for scheduler in args.schedulers:
@@ -128,7 +130,7 @@ def main() -> None:
             tasks = "".join(f" {r[f'{n}_policy']:.2f} / {r[f'{n}_plan']:.1f} | {r[f'{n}_lower']:.4f} | "
                             f"{r[f'{n}_success']:.3f} |" if planned else " - | - | - |" for n in ("phiG", "phiS"))
             print(f"| {size} | {scheduler} | {args.workers} | {r['triangles']} | {r['nodes']} | {r['transitions']} | "
-                  f"{r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_main_mb']:.0f} / {r['rss_worker_mb']:.0f} | "
+                  f"{r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_main_mb']:.0f} / {r['rss_worker_mb']:.0f} | {r['rss_total_mb']:.0f} | "
                   f"{r['file_mb']:.1f} | {r['load']:.2f} |{tasks}", flush=True)
     (args.out / "bench_large.json").write_text(json.dumps(rows, indent=1) + "\n")
 
