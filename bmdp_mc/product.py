@@ -33,6 +33,7 @@ import scipy.sparse as sp
 
 from .errors import PropertyError
 from .imdp import IMDP
+from .ragged import ranges
 from .region_automaton import dead_states
 
 __all__ = ["Product", "build_product", "product_for_formula", "ACCEPT_ACTION", "REJECT_ACTION", "ACCEPT_LABEL"]
@@ -179,12 +180,6 @@ def _letters(model: IMDP, dfa: DFALike, label_map: Mapping[str, str] | None) -> 
     return letter.astype(np.int64).reshape(n), valuations.T
 
 
-def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Concatenation of ``arange(starts[i], starts[i] + counts[i])`` over i."""
-    ends = np.cumsum(counts)
-    return np.repeat(starts - (ends - counts), counts) + np.arange(int(ends[-1]) if len(ends) else 0)
-
-
 def _reachable_keys(
     model: IMDP, letter: np.ndarray, table: np.ndarray, stop: np.ndarray, start: int, Z: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -207,7 +202,7 @@ def _reachable_keys(
         s, z = frontier // Z, frontier % Z
         begin = indptr[s]
         counts = indptr[s + 1] - begin
-        succ = indices[_ragged(begin, counts)]
+        succ = indices[ranges(begin, counts)]
         keys = succ * Z + table[np.repeat(z, counts), letter[succ]]
         keys = keys[~seen[keys]]
         order = np.arange(keys.size, dtype=slot.dtype)
@@ -235,12 +230,12 @@ def _product_imdp(
     ms, zs = keys // Z, keys % Z
     # choices: those of the model state, in order, or one self-loop for absorbing states
     n_choices = np.where(stop, 1, np.diff(model.choice_offsets)[ms])
-    model_choice = _ragged(model.choice_offsets[ms], n_choices)
+    model_choice = ranges(model.choice_offsets[ms], n_choices)
     loop = np.repeat(stop, n_choices)
     # branches: those of the model choice, or the self-loop (patched below)
     n_branches = np.where(loop, 1, np.diff(model.branch_offsets)[model_choice])
     branch_offsets = np.concatenate([[0], np.cumsum(n_branches)])
-    model_branch = _ragged(model.branch_offsets[model_choice], n_branches)
+    model_branch = ranges(model.branch_offsets[model_choice], n_branches)
     succ = model.successors[model_branch]
     z_next = table.ravel()[np.repeat(np.repeat(zs * k, n_choices), n_branches) + letter[succ]]
     successors = key_map[succ * Z + z_next].astype(np.int64)

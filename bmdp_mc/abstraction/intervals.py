@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Iterable
 import numpy as np
 
 from ..imdp import IMDP
+from ..ragged import ranges
 
 if TYPE_CHECKING:
     from ..triangulation import Triangulation
@@ -79,13 +80,6 @@ class Rows:
         return len(self.lengths)
 
 
-def _ragged(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """``concatenate([arange(a, a + c) for a, c in zip(starts, counts)])``."""
-    counts = np.asarray(counts, dtype=np.int64)
-    ends = np.cumsum(counts)
-    return np.repeat(np.asarray(starts, dtype=np.int64) - ends + counts, counts) + np.arange(int(ends[-1]) if len(ends) else 0)
-
-
 def assemble_imdp(
     tri: "Triangulation",
     choice_targets: list[list[int]],
@@ -125,7 +119,7 @@ def assemble_imdp(
     aims = [tri.neighbors[q, t].astype(np.int64) for q, t in enumerate(choice_targets)]
     flat = np.concatenate(aims) if aims else np.zeros(0, dtype=np.int64)
     aim_start = np.concatenate([[0], np.cumsum(k)])[:-1]
-    keys = np.concatenate([flat[_ragged(aim_start[owner], k[owner])],
+    keys = np.concatenate([flat[ranges(aim_start[owner], k[owner])],
                            [-1] if idle else flat[aim_start[start_triangle]: aim_start[start_triangle] + k[start_triangle]],
                            [-2, -2]])
     unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ._graph import ranges
+from ..ragged import ranges
 from ._kernels import UNDERFLOW
 
 __all__ = ["Bellman"]

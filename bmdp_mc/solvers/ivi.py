@@ -83,9 +83,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..imdp import IMDP, SUM_TOLERANCE
+from ..ragged import ranges
 from . import _certify, _kernels
 from ._bellman import Bellman
-from ._graph import Graph, ranges
+from ._graph import Graph
 from .problem import Nature, Problem, Solution
 
 __all__ = ["DEFAULT_PRECISION", "CERTIFY", "reachability", "next_step"]

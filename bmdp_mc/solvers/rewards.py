@@ -40,8 +40,9 @@ import numpy as np
 
 from ..errors import PropertyError
 from ..imdp import IMDP, Rewards
+from ..ragged import ranges
 from ._bellman import Bellman
-from ._graph import Graph, ranges
+from ._graph import Graph
 from .problem import Problem, Solution
 
 __all__ = ["choice_rewards", "reward", "cumulative"]

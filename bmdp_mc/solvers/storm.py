@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import BmdpError
 from ..imdp import IMDP, Rewards
 from ..io.stormpy_models import import_stormpy
-from ._graph import ranges
+from ..ragged import ranges
 from .problem import Kind, Nature, Problem, Solution
 
 __all__ = ["StormUnsupportedError", "to_storm", "solve", "solve_natures", "absorbing_targets"]
