@@ -120,7 +120,7 @@ def assemble_imdp(
     flat = np.concatenate(aims) if aims else np.zeros(0, dtype=np.int64)
     aim_start = np.concatenate([[0], np.cumsum(k)])[:-1]
     keys = np.concatenate([flat[ranges(aim_start[owner], k[owner])],
-                           [-1] if idle else flat[aim_start[start_triangle]: aim_start[start_triangle] + k[start_triangle]],
+                           [-1] if idle else aims[start_triangle],
                            [-2, -2]])
     unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     appearance = np.argsort(first, kind="stable")
