@@ -324,12 +324,12 @@ def split(abstraction: Abstraction, chosen: np.ndarray, *, jobs: int | None = No
     states = entry_states(tri, h, breaks)
     renumber = _renumbering(A.states, states)
     q0 = A.start_triangle
-    kept: list[list] = [[] for _ in range(A.num_triangles)]  # the changed ones are recomputed below
-    for s, q in enumerate(A.states.triangle.tolist()):
-        if q not in changed:
-            kept[q] += _renumbered_rows(A, s, renumber)
-    intervals = [Rows.pack(rows) for rows in kept]
-    start_rows = Rows.pack(_renumbered_rows(A, A.start_state, renumber))
+    # the entry states of a triangle are consecutive: one block of the old IMDP each (the changed ones are
+    # recomputed below)
+    bounds = np.searchsorted(A.states.triangle, np.arange(A.num_triangles + 1))
+    intervals = [Rows.pack([]) if q in changed else _renumbered_block(A, int(bounds[q]), int(bounds[q + 1]), renumber)
+                 for q in range(A.num_triangles)]
+    start_rows = _renumbered_block(A, A.start_state, A.start_state + 1, renumber)
     order = sorted(changed)
     tasks = [(_recompute_args(A, states, order[i: i + TASK], radius),) for i in range(0, len(order), TASK)]
     for out in parallel_map(_recompute_star, tasks, jobs=1 if len(tasks) == 1 else jobs):
@@ -357,14 +357,13 @@ def _renumbering(old: EntryStates, new: EntryStates) -> np.ndarray:
     return out
 
 
-def _renumbered_rows(A: Abstraction, state: int, renumber: np.ndarray) -> list[tuple]:
-    """The (successors renumbered, lo, hi) of each choice of IMDP ``state``."""
+def _renumbered_block(A: Abstraction, first: int, end: int, renumber: np.ndarray) -> Rows:
+    """The rows of the choices of IMDP states ``first:end``, successors renumbered."""
     m = A.imdp
-    out = []
-    for c in range(int(m.choice_offsets[state]), int(m.choice_offsets[state + 1])):
-        b0, b1 = int(m.branch_offsets[c]), int(m.branch_offsets[c + 1])
-        out.append((renumber[m.successors[b0:b1]], m.lower[b0:b1], m.upper[b0:b1]))
-    return out
+    c0, c1 = int(m.choice_offsets[first]), int(m.choice_offsets[end])
+    b0, b1 = int(m.branch_offsets[c0]), int(m.branch_offsets[c1])
+    return Rows(np.diff(m.branch_offsets[c0:c1 + 1]), renumber[m.successors[b0:b1]], m.lower[b0:b1].copy(),
+                m.upper[b0:b1].copy())
 
 
 def _recompute_args(A: Abstraction, states: EntryStates, triangles: list[int], radius: float) -> tuple:
