@@ -611,6 +611,29 @@ def test_bounded_stops_at_a_fixed_point_of_the_sweeps(kernels):
     assert np.allclose(early.values, oracle_values(big, goal, steps=20), rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
+@pytest.mark.parametrize("maximize,nature", COMBOS)
+def test_next_is_one_step_over_the_polytope_vertices(kernels, maximize, nature):
+    """``X target``: one Bellman step from the target's indicator at every state (target states included),
+    the same in both kernel paths as over the intervals' vertices (the compiled path once sorted its
+    branch positions without their bounds and gave values off by up to 1)."""
+    if kernels == "numba" and not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    m = random_imdp(60, choices=3, successors=4, exits=0.05, zero_fraction=0.3, seed=5)
+    target = np.random.default_rng(1).random(m.num_states) < 0.4
+    values = solve(Problem.next(m, target, controller="max" if maximize else "min", nature=nature),
+                   IVI(kernels=kernels)).values
+    nat = max if nature == "max" else min
+    ctl = max if maximize else min
+    expected = np.array([
+        ctl(nat(float(p @ target[m.successors[m.branch_offsets[c]:m.branch_offsets[c + 1]]])
+                for p in polytope_vertices(m.lower[m.branch_offsets[c]:m.branch_offsets[c + 1]],
+                                           m.upper[m.branch_offsets[c]:m.branch_offsets[c + 1]]))
+            for c in range(m.choice_offsets[s], m.choice_offsets[s + 1]))
+        for s in range(m.num_states)])
+    assert np.allclose(values, expected, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("nature", ["min", "max"])
 def test_bounded_solve_equals_full_sweeps(nature):
     """The compiled step-bounded solve, stopped early once a sweep changes nothing, has the values of all

@@ -160,7 +160,8 @@ class Bellman:
 
     # ------------------------------------------------------------------ order maintenance
     def sort_choices(self, choices: np.ndarray, v: np.ndarray) -> None:
-        """Sort the branches of the given local choices by value and recompute their distributions."""
+        """Sort the branches of the given local choices by value and recompute their distributions (the
+        numpy path: the compiled kernels sort their stored orders themselves)."""
         if len(choices) == 0:
             return
         lens = self.blen[choices]

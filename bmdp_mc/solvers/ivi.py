@@ -246,8 +246,7 @@ def next_step(problem: Problem, *, kernels: str) -> Solution:
     bell = _restrict(model, graph, everything, nature_max=problem.nature is Nature.OPTIMISTIC, maximize=maximize,
                      kernels=kernels)
     indicator = target.astype(np.float64)
-    bell.sort_all(indicator)
-    q = bell.evaluate(indicator)
+    q = bell.evaluate(indicator)  # sorts the orders for the indicator (both paths)
     best = bell.state_values(q)
     rep = np.repeat(np.arange(model.num_states), np.diff(bell.co))
     sign = 1.0 if maximize else -1.0
