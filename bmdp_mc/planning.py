@@ -51,7 +51,7 @@ from .imdp import IMDP
 from .npzfile import read_members, typed_meta, write_archive
 from .product import Product, build_product
 from .region_automaton import region_automaton
-from .solvers import IVI, Nature, Problem, Solution, solve
+from .solvers import IVI, Nature, Problem, Solution, selects_compiled, solve
 
 if TYPE_CHECKING:
     from .abstraction import Abstraction
@@ -71,7 +71,9 @@ __all__ = [
     "restrict",
     "abstraction_digest",
     "PLAN_BYTES_PER_TRANSITION",
+    "COMPILED_PLAN_BYTES_PER_TRANSITION",
     "PRODUCT_BYTES_PER_TRANSITION",
+    "plan_bytes_per_transition",
 ]
 
 #: Format identifier and version of policy files.
@@ -86,8 +88,12 @@ UPPER_ITERATIONS = 1000
 #: The two policies a plan holds.
 POLICIES: tuple[str, ...] = ("pessimistic", "optimistic")
 #: Peak memory of a plan per transition of its product: the product, the qualitative analysis and the
-#: solvers' sorted copies of the branches (measured 200 to 280 bytes on the warehouse maps, rounded up) ...
+#: solvers' sorted copies of the branches, with the numpy paths (216 bytes traced on the warehouse's phiS,
+#: rounded up for the process's own) ...
 PLAN_BYTES_PER_TRANSITION = 300
+#: ... and with the compiled kernels (peak resident memory above the loaded abstraction: 131 and 147 bytes
+#: on the 100 x 100 warehouse's phiS and phiG products, 50 and 100 million transitions) ...
+COMPILED_PLAN_BYTES_PER_TRANSITION = 160
 #: ... and of building the product alone (measured 55 to 60 bytes).
 PRODUCT_BYTES_PER_TRANSITION = 64
 
@@ -281,11 +287,11 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     if max_memory is not None:
         most = automaton.live * model.num_transitions
         if most * PRODUCT_BYTES_PER_TRANSITION > max_memory:
-            _refuse(spec, f"its product could have up to {most:,} transitions", most, max_memory)
+            _refuse(spec, f"its product could have up to {most:,} transitions", most, max_memory, kernels)
     product = build_product(model, dfa)
     if max_memory is not None:
         _refuse(spec, f"its product has {product.num_states:,} states and {product.imdp.num_transitions:,} "
-                f"transitions", product.imdp.num_transitions, max_memory)
+                f"transitions", product.imdp.num_transitions, max_memory, kernels)
     t2 = time.perf_counter()
 
     lower_target = product.accepting
@@ -345,10 +351,16 @@ def plan(abstraction: "Abstraction", spec: str, start: tuple[float, float] | Non
     return Plan(spec, A, dfa, product, hybrid, point, q0, seconds, errors)
 
 
-def _refuse(spec: str, size: str, transitions: int, max_memory: int) -> None:
+def plan_bytes_per_transition(kernels: str, transitions: int) -> int:
+    """A plan's peak memory per product transition, for a product of ``transitions`` solved with ``kernels``
+    (as :func:`plan` takes it)."""
+    return COMPILED_PLAN_BYTES_PER_TRANSITION if selects_compiled(kernels, transitions) else PLAN_BYTES_PER_TRANSITION
+
+
+def _refuse(spec: str, size: str, transitions: int, max_memory: int, kernels: str) -> None:
     """Raise :class:`~bmdp_mc.errors.ResourceError` if planning a product of ``transitions`` transitions
-    would exceed ``max_memory`` bytes."""
-    need = PLAN_BYTES_PER_TRANSITION * transitions
+    with ``kernels`` would exceed ``max_memory`` bytes."""
+    need = plan_bytes_per_transition(kernels, transitions) * transitions
     if need > max_memory:
         raise ResourceError(
             f"refusing to plan {spec!r}: {size}, and planning would need about {need / 2**30:.1f} GiB of memory, "

@@ -181,8 +181,9 @@ CASES = [
     ("abstract-1e9-coordinates", ["abstract", "far.json", "-o", "x.npz"], "refusing to build: the abstraction would need about", False),
     ("abstract-over-budget", ["abstract", "W.json", "-o", "x.npz", "--max-memory", "10M"], "raise the budget with --max-memory", False),
     ("run-over-budget", ["run", "--workspace", "far9.json", "--out", "runout"], "refusing to build", False),
-    # the warehouse's build fits in 900 MB, its phiG plan (about 4 million product transitions) does not
-    ("run-plans-over-budget", ["run", "--workspace", str(WAREHOUSE), "--out", "runout", "--max-memory", "900M"],
+    # the warehouse's build fits in 500 MB, its phiG plan (about 4 million product transitions, some 600 MB
+    # with the compiled kernels) does not
+    ("run-plans-over-budget", ["run", "--workspace", str(WAREHOUSE), "--out", "runout", "--max-memory", "500M"],
      "refusing to start: planning phiG on this map would need about", False),
     ("plan-over-budget", ["plan", "A.npz", "--spec", "F goal", "--max-memory", "1K"],
      "refusing to plan 'F goal': its product", False),

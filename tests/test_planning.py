@@ -7,7 +7,7 @@ import pytest
 
 from bmdp_mc.abstraction import build
 from bmdp_mc.errors import BmdpError, PropertyError, ResourceError
-from bmdp_mc.planning import (PLAN_BYTES_PER_TRANSITION, PRODUCT_BYTES_PER_TRANSITION, PolicyFileError,
+from bmdp_mc.planning import (COMPILED_PLAN_BYTES_PER_TRANSITION, PLAN_BYTES_PER_TRANSITION, PRODUCT_BYTES_PER_TRANSITION, PolicyFileError,
                               abstraction_digest, evaluate_policy, load_policy, plan, restrict)
 from bmdp_mc.solvers import IVI, Problem, solve
 
@@ -143,6 +143,31 @@ def test_memory_budget_refuses_before_the_work(corridor, corridor_plan, monkeypa
     assert called
     fits = plan(corridor, "F goal", max_memory=need)
     assert fits.pessimistic == corridor_plan.pessimistic and fits.optimistic == corridor_plan.optimistic
+
+
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
+def test_a_plans_traced_peak_memory_is_within_its_estimate(corridor, kernels):
+    """The peak of the memory a plan allocates (numpy arrays included, as tracemalloc traces them) stays
+    within the estimate the budget check takes for its kernels: the compiled path's operator reorders its
+    own gathered branches in place, without the copies it once made."""
+    import tracemalloc
+
+    from bmdp_mc.planning import plan_bytes_per_transition
+    from bmdp_mc.solvers import _kernels
+
+    if kernels == "numba" and not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled)")
+    plan(corridor, "F goal", kernels=kernels)  # compiled kernels loaded outside the trace
+    tracemalloc.start()
+    try:
+        result = plan(corridor, "F goal", kernels=kernels)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    transitions = result.product.imdp.num_transitions
+    assert plan_bytes_per_transition(kernels, transitions) == (
+        COMPILED_PLAN_BYTES_PER_TRANSITION if kernels == "numba" else PLAN_BYTES_PER_TRANSITION)
+    assert peak <= plan_bytes_per_transition(kernels, transitions) * transitions
 
 
 def test_start_option(corridor):

@@ -8,10 +8,10 @@ A :class:`Problem` (built by :meth:`Problem.reach`, :meth:`Problem.next`, :meth:
 """
 
 from .compare import FALLBACK_STEPS, CrossCheck, compare
-from .engines import IVI, Solver, Storm, solve, solve_natures
+from .engines import IVI, Solver, Storm, selects_compiled, solve, solve_natures
 from .ivi import DEFAULT_PRECISION
 from .problem import Controller, Kind, Nature, Problem, Solution
 from .storm import StormUnsupportedError
 
 __all__ = ["Problem", "Kind", "Controller", "Nature", "Solution", "IVI", "Storm", "Solver", "solve",
-           "solve_natures", "compare", "CrossCheck", "FALLBACK_STEPS", "DEFAULT_PRECISION", "StormUnsupportedError"]
+           "solve_natures", "selects_compiled", "compare", "CrossCheck", "FALLBACK_STEPS", "DEFAULT_PRECISION", "StormUnsupportedError"]

@@ -93,35 +93,44 @@ class Bellman:
     choice_offsets : (nf+1,) local CSR offsets grouping the selected choices by state.
     branch_offsets : (mf+1,) local CSR offsets grouping the selected branches by choice.
     successors, lower, upper : (tf,) per selected branch.
+    owned : these three arrays are copies made for the operator, which it may then use as its own (the
+        compiled kernels keep them in the stored sorted order, in place, ``upper`` becoming the gaps), instead
+        of copying them.
     nature_max : nature maximises (else minimises) the value.
     maximize : the controller maximises (else minimises) over its choices.
     """
 
     def __init__(self, n, choice_offsets, branch_offsets, successors, lower, upper, *, nature_max, maximize,
-                 kernels=None, free=None):
+                 kernels=None, free=None, owned=False):
         self.n = n
         self.co = np.asarray(choice_offsets, dtype=np.int64)
         self.bo = np.asarray(branch_offsets, dtype=np.int64)
-        self.succ = np.asarray(successors, dtype=np.int64)
-        self.lo = np.asarray(lower, dtype=np.float64)
-        self.gap = np.asarray(upper, dtype=np.float64) - self.lo
+        succ = np.asarray(successors, dtype=np.int64)
+        lo = np.asarray(lower, dtype=np.float64)
         self.nature_max = nature_max
         self.maximize = maximize
         self.kernels = kernels  # compiled kernels (:mod:`._kernels`) or None for the numpy path
         self.mf = len(self.bo) - 1
-        self.tf = len(self.succ)
+        self.tf = len(succ)
         self.blen = np.diff(self.bo)
-        self.rem = 1.0 - np.add.reduceat(self.lo, self.bo[:-1]) if self.mf else np.zeros(0)
+        self.rem = 1.0 - np.add.reduceat(lo, self.bo[:-1]) if self.mf else np.zeros(0)
         self.perm = np.arange(self.tf, dtype=np.int64)  # branch of each sorted position
         self._P = None
         if kernels is not None:
-            # the compiled kernels keep the branch data in sorted order themselves; P is built on demand
-            self.succ_perm = self.succ.copy()
-            self.lo_s, self.gap_s = self.lo.copy(), self.gap.copy()
+            # the compiled kernels keep the branch data in sorted order themselves (no copy in branch order:
+            # ``perm`` maps back to it); P is built on demand
+            if owned:
+                self.succ_perm, self.lo_s = succ, lo
+                self.gap_s = np.asarray(upper, dtype=np.float64)
+                np.subtract(self.gap_s, lo, out=self.gap_s)
+            else:
+                self.succ_perm, self.lo_s, self.gap_s = succ.copy(), lo.copy(), np.asarray(upper, dtype=np.float64) - lo
             self.p_s = np.empty(self.tf)  # nature's distribution in the stored order, kept by the kernels
             kernels.weights(self.bo, self.lo_s, self.gap_s, self.rem, self.p_s)
             self._stale = True
         else:
+            self.succ, self.lo = succ, lo
+            self.gap = np.asarray(upper, dtype=np.float64) - lo
             self.bc = np.repeat(np.arange(self.mf), self.blen)  # local choice of each branch position
             # positions i such that i + 1 is inside the same choice
             inner = np.ones(max(self.tf - 1, 0), dtype=bool)
@@ -130,7 +139,7 @@ class Bellman:
             self.inner = inner
             self.succ_perm = self.succ.copy()
             self._stale = False
-            self._P = self._new_matrix(self.lo.copy())
+            self._P = self._new_matrix(self.lo.copy(), self.succ)
         self.resorted = 0  # choices sorted again, in total (a diagnostic)
         # lazy order checks (numpy path): a choice's stored order cannot break before the values have drifted
         # by half its slack (smallest gap between neighbours in the order, pairs of fixed states excluded)
@@ -143,8 +152,8 @@ class Bellman:
         self._last_in_choice = self.bo[1:] - 1  # positions whose neighbour pair crosses into the next choice
         self._reduce = np.maximum.reduceat if maximize else np.minimum.reduceat
 
-    def _new_matrix(self, data: np.ndarray) -> sp.csr_matrix:
-        P = sp.csr_matrix((data, self.succ, self.bo), shape=(self.mf, self.n))
+    def _new_matrix(self, data: np.ndarray, successors: np.ndarray) -> sp.csr_matrix:
+        P = sp.csr_matrix((data, successors, self.bo), shape=(self.mf, self.n))
         P.has_sorted_indices = True
         return P
 
@@ -152,7 +161,9 @@ class Bellman:
     def P(self) -> sp.csr_matrix:
         """(mf x n) nature's distribution per choice for the stored orders (its data in branch order)."""
         if self._P is None:
-            self._P = self._new_matrix(np.zeros(self.tf))
+            succ = np.empty(self.tf, dtype=np.int64)
+            succ[self.perm] = self.succ_perm  # branch order
+            self._P = self._new_matrix(np.zeros(self.tf), succ)
         if self._stale:
             self.kernels.distributions(self.perm, self.p_s, self._P.data)
             self._stale = False

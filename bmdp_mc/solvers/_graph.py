@@ -242,7 +242,8 @@ class Graph:
             allowed = np.ones(self.m, dtype=bool)
         if flags is not None:
             f = flags.astype(np.float64)
-            mode, w1, w2, rw1, rw2, sw2 = 2, f, f, f[self.rev], f[self.rev], np.zeros(self.m)
+            rf = f[self.rev]  # read only: one array for both weights
+            mode, w1, w2, rw1, rw2, sw2 = 2, f, f, rf, rf, np.zeros(self.m)
         elif nature_max:
             mode, w1, w2, rw1, rw2, sw2 = 1, self.hi, self.lo, self.rev_hi, self.rev_lo, self.sum_lo
         else:

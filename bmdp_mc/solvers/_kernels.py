@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "UNDERFLOW", "enabled", "compiled", "for_size", "select"]
+__all__ = ["THRESHOLD", "UNDERFLOW", "enabled", "compiled", "for_size", "select", "selects_compiled"]
 
 #: Models with at least this many transitions use the compiled kernels (when numba is installed).
 THRESHOLD = 100_000
@@ -81,6 +81,14 @@ def select(choice: str, transitions: int) -> SimpleNamespace | None:
     if choice == "numpy":
         return None
     raise ValueError(f"kernels must be 'auto', 'numba' or 'numpy', got {choice!r}")
+
+
+def selects_compiled(choice: str, transitions: int) -> bool:
+    """Whether :func:`select` gives the compiled kernels for ``choice`` on a model of ``transitions`` (without
+    loading them)."""
+    if choice not in KERNELS:
+        raise ValueError(f"kernels must be 'auto', 'numba' or 'numpy', got {choice!r}")
+    return choice != "numpy" and enabled() and (choice == "numba" or transitions >= THRESHOLD)
 
 
 def for_size(transitions: int) -> SimpleNamespace | None:

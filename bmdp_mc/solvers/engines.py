@@ -7,10 +7,10 @@ import math
 from dataclasses import dataclass
 
 from . import ivi, rewards, storm
-from ._kernels import KERNELS
+from ._kernels import KERNELS, selects_compiled
 from .problem import Kind, Nature, Problem, Solution
 
-__all__ = ["IVI", "Storm", "Solver", "solve", "solve_natures"]
+__all__ = ["IVI", "Storm", "Solver", "solve", "solve_natures", "selects_compiled"]
 
 
 @dataclass(frozen=True)

@@ -269,8 +269,10 @@ def _restrict(model: IMDP, graph: Graph, F: np.ndarray, *, nature_max: bool, max
     np.cumsum(blen, out=bo[1:])
     free = np.zeros(model.num_states, dtype=bool)
     free[F] = True
-    bell = Bellman(model.num_states, co, bo, model.successors[branches], model.lower[branches],
-                   model.upper[branches], nature_max=nature_max, maximize=maximize, kernels=kernels, free=free)
+    succ, lo, hi = model.successors[branches], model.lower[branches], model.upper[branches]
+    del branches  # the largest temporary: gone before the operator's own arrays are made
+    bell = Bellman(model.num_states, co, bo, succ, lo, hi, nature_max=nature_max, maximize=maximize,
+                   kernels=kernels, free=free, owned=True)
     bell.choices = choices  # global index of each local choice
     return bell
 
