@@ -149,11 +149,15 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
     for index, (name, spec) in enumerate(specs.items()):
         t0 = time.perf_counter()
         with activity(f"{name} plan ({PLAN_REPEATS} times)", expected=took.get("plan")):
-            plans = [plan(abstraction, spec, kernels=PLAN_KERNELS, max_memory=context.max_memory)
-                     for _ in range(PLAN_REPEATS)]
+            # one plan held at a time (a big map's product and solver arrays are most of the memory budget);
+            # the earlier repeats keep only their times
+            timings = []
+            for _ in range(PLAN_REPEATS):
+                result = None  # the previous plan (or spec's) freed before the next is made
+                result = plan(abstraction, spec, kernels=PLAN_KERNELS, max_memory=context.max_memory)
+                timings.append(dict(result.seconds, policy=result.policy_seconds))
         took["plan"] = time.perf_counter() - t0
-        result = plans[-1]
-        policy_seconds = float(np.median([p.policy_seconds for p in plans]))
+        policy_seconds = float(np.median([t["policy"] for t in timings]))
         with atomic_path(context.out / f"{name}_policy.npz") as tmp:
             result.save(tmp)
         r = result.pessimistic
@@ -191,9 +195,9 @@ def bmdp_rows(context: Context, specs: dict[str, str]) -> list[Row]:
             success_rate=summary["success_rate"], lower=r["lower"], upper=r["upper"],
             extra={"formula": spec, "ci95": summary["ci95"], "failures": summary["failures"],
                    "mean_time": summary["mean_time"], "runs": summary["runs"], "cached": cached,
-                   "policy_seconds_parts": {k: float(np.median([p.seconds[k] for p in plans]))
+                   "policy_seconds_parts": {k: float(np.median([t[k] for t in timings]))
                                             for k in ("dfa", "product", "solve")},
-                   "policy_seconds_runs": [p.policy_seconds for p in plans],
+                   "policy_seconds_runs": [t["policy"] for t in timings],
                    "optimistic": result.optimistic, "product_states": result.product.num_states,
                    "simulation_seconds": seconds, "route_steps": len(view.route), "route_end": view.route_end,
                    "figures": {k: v.name for k, v in figures.items()}, "policy_file": f"{name}_policy.npz"},
