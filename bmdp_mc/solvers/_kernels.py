@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "UNDERFLOW", "enabled", "compiled", "for_size", "select", "selects_compiled"]
+__all__ = ["THRESHOLD", "UNDERFLOW", "LAZY_CHANGE", "enabled", "compiled", "for_size", "select", "selects_compiled"]
 
 #: Models with at least this many transitions use the compiled kernels (when numba is installed).
 THRESHOLD = 100_000
@@ -27,6 +27,9 @@ THRESHOLD = 100_000
 #: double precision's underflow (1e-308), where values of long products of small probabilities end up.
 UNDERFLOW = 1e-250
 
+#: Unbounded iterations where nature maximises keep the stored orders while a sweep changes a value by more
+#: than this (see :func:`run`).
+LAZY_CHANGE = 1e-6
 #: Iterations over at least this many states sweep them in :data:`BLOCKS` blocks at once (see :func:`run`).
 PARALLEL_STATES = 20_000
 #: The number of blocks: fixed, so that the values do not depend on the machine's number of cores.
@@ -146,14 +149,17 @@ def _resorted_value(c, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, sign):
     return acc
 
 
-def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, out, q, maximize, descending, in_place=False):
+def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, out, q, maximize, descending, in_place=False,
+          lazy=False):
     """One sweep of the robust Bellman operator over the local states ``states`` (global ids).
 
     ``co``/``bo`` are local CSR offsets (states -> choices -> branches); ``succ_s``, ``lo_s``, ``gap_s`` hold
     each choice's branches in the stored sorted order (``perm`` maps a position to its branch) and ``p_s``
     nature's distribution for that order (:func:`weights`). Each choice is evaluated along its stored order
     while the same pass checks that order; only if the order is violated is the choice sorted again (in
-    place), its distribution recomputed, and evaluated once more. ``q`` receives the value per
+    place), its distribution recomputed, and evaluated once more (``lazy``: not; the value of the stored
+    distribution is then at most nature's optimum, which only nature maximising from below may take, see
+    :func:`run`). ``q`` receives the value per
     choice and ``out`` the new value per local state. Jacobi (reads ``v`` only) unless ``in_place``
     (Gauss-Seidel: each new value is written to ``v`` at once and used by the states after it). Returns
     the largest absolute change ``max |out - v[states]|``.
@@ -173,7 +179,7 @@ def sweep(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, out, q, maximi
                     ordered = False
                 prev = key
                 acc += p_s[k] * w
-            if not ordered:
+            if not ordered and not lazy:
                 acc = _resorted_value(c, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, sign)
             q[c] = acc
             if maximize:
@@ -204,7 +210,7 @@ def _blocks(states, co, bo):
 
 
 def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, work, out, q, maximize,
-                  descending, in_place):
+                  descending, in_place, lazy=False):
     """:func:`sweep` over the blocks ``bounds`` of ``states`` in parallel threads: in place (Gauss-Seidel) each
     block on its own copy of ``v`` (``work[b]``), reading the other blocks' values of the previous sweep, and
     ``v`` updated after all blocks; else (Jacobi) every block reading ``v``. The same values whatever the
@@ -219,7 +225,7 @@ def _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v
             w = work[b]
             w[:] = v
         changes[b] = sweep(states[s0:s1], co[s0:s1 + 1], bo, succ_s, lo_s, gap_s, perm, p_s, rem, w, out[s0:s1],
-                           q, maximize, descending, in_place)
+                           q, maximize, descending, in_place, lazy)
     if in_place:
         for b in range(count):
             for i in range(bounds[b], bounds[b + 1]):
@@ -237,20 +243,29 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, q, maximize, des
 
     Unbounded: Gauss-Seidel sweeps (new values used at once; still monotone from below, to the same least
     fixed point, in fewer sweeps), in :func:`_blocks` at once (each block Gauss-Seidel, reading the other
-    blocks' values of the previous sweep). Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the
-    ``k``-step value. Updates ``v`` in place; returns (sweeps done, converged)."""
+    blocks' values of the previous sweep). Where nature maximises, a sweep after one that changed a value by
+    more than :data:`LAZY_CHANGE` keeps the stored orders (:func:`sweep` with ``lazy``): any distribution
+    inside the intervals gives at most nature's optimum, so the values stay below the least fixed point and
+    still rise; the orders are brought up to date once the values settle, and only such an exact sweep
+    stops the iteration. Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
+    Updates ``v`` in place; returns (sweeps done, converged)."""
     out = np.empty(len(states))
     bounds = _blocks(states, co, bo)
     work = np.empty((len(bounds) - 1 if not bounded and len(bounds) > 2 else 0, len(v)))
     it = 0
+    lazy = False
     while it < limit:
         if len(bounds) > 2:
             change = _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, work, out, q,
-                                   maximize, descending, not bounded)
+                                   maximize, descending, not bounded, lazy)
         else:
             change = sweep(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, out, q, maximize, descending,
-                           not bounded)
+                           not bounded, lazy)
         it += 1
+        if lazy:
+            lazy = change > LAZY_CHANGE
+            continue  # not a sweep of the operator itself: it decides nothing
+        lazy = descending and not bounded and change > LAZY_CHANGE
         if bounded:
             same = True
             top = 0.0
