@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "UNDERFLOW", "LAZY_CHANGE", "enabled", "compiled", "for_size", "select", "selects_compiled"]
+__all__ = ["THRESHOLD", "UNDERFLOW", "LAZY_CHANGE", "LAZY_SWEEPS", "enabled", "compiled", "for_size", "select", "selects_compiled"]
 
 #: Models with at least this many transitions use the compiled kernels (when numba is installed).
 THRESHOLD = 100_000
@@ -28,8 +28,12 @@ THRESHOLD = 100_000
 UNDERFLOW = 1e-250
 
 #: Unbounded iterations where nature maximises keep the stored orders while a sweep changes a value by more
-#: than this (see :func:`run`).
+#: than this (see :func:`run`) ...
 LAZY_CHANGE = 1e-6
+#: ... for at most this many sweeps in a row (then one sweep of the exact operator brings them up to date):
+#: fewer exact sweeps on the warehouse products, and none more on random models, whose values would otherwise
+#: settle at the stale orders' fixed point first.
+LAZY_SWEEPS = 4
 #: Iterations over at least this many states sweep them in :data:`BLOCKS` blocks at once (see :func:`run`).
 PARALLEL_STATES = 20_000
 #: The number of blocks: fixed, so that the values do not depend on the machine's number of cores.
@@ -244,16 +248,17 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, q, maximize, des
     Unbounded: Gauss-Seidel sweeps (new values used at once; still monotone from below, to the same least
     fixed point, in fewer sweeps), in :func:`_blocks` at once (each block Gauss-Seidel, reading the other
     blocks' values of the previous sweep). Where nature maximises, a sweep after one that changed a value by
-    more than :data:`LAZY_CHANGE` keeps the stored orders (:func:`sweep` with ``lazy``): any distribution
-    inside the intervals gives at most nature's optimum, so the values stay below the least fixed point and
-    still rise; the orders are brought up to date once the values settle, and only such an exact sweep
-    stops the iteration. Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
+    more than :data:`LAZY_CHANGE` keeps the stored orders (:func:`sweep` with ``lazy``; at most
+    :data:`LAZY_SWEEPS` in a row): any distribution inside the intervals gives at most nature's optimum, so
+    the values stay below the least fixed point and still rise; the orders are brought up to date by every
+    exact sweep, and only an exact sweep stops the iteration. Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
     Updates ``v`` in place; returns (sweeps done, converged)."""
     out = np.empty(len(states))
     bounds = _blocks(states, co, bo)
     work = np.empty((len(bounds) - 1 if not bounded and len(bounds) > 2 else 0, len(v)))
     it = 0
     lazy = False
+    stale = 0  # lazy sweeps in a row
     while it < limit:
         if len(bounds) > 2:
             change = _sweep_blocks(states, bounds, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, work, out, q,
@@ -263,8 +268,10 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, q, maximize, des
                            not bounded, lazy)
         it += 1
         if lazy:
-            lazy = change > LAZY_CHANGE
+            stale += 1
+            lazy = change > LAZY_CHANGE and stale < LAZY_SWEEPS
             continue  # not a sweep of the operator itself: it decides nothing
+        stale = 0
         lazy = descending and not bounded and change > LAZY_CHANGE
         if bounded:
             same = True

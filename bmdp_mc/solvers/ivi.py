@@ -17,9 +17,10 @@ Algorithm
    value iteration from below alone, for at most :data:`OPTIMISTIC_SWEEPS` sweeps (the candidates tried
    after the first number and again after the second), until no value changes
    by more than :data:`BELOW_CHANGE` times the precision in a sweep (times the largest value when the
-   precision is relative; where nature maximises, the compiled kernels' first sweeps keep nature's stored
-   orders while the values still move by more than :data:`~bmdp_mc.solvers._kernels.LAZY_CHANGE`, which keeps
-   them below the value, and the iteration stops only after a sweep of the exact operator); then upper
+   precision is relative; where nature maximises, the compiled kernels keep nature's stored orders for up
+   to :data:`~bmdp_mc.solvers._kernels.LAZY_SWEEPS` sweeps in a row while the values still move by more than
+   :data:`~bmdp_mc.solvers._kernels.LAZY_CHANGE`, which keeps them below the value, and the iteration stops
+   only after a sweep of the exact operator); then upper
    candidates within the precision above it, each accepted only if
    ``T(U) <= U`` (:mod:`bmdp_mc.solvers._certify`): the lower vector raised by 1e-3 to 1 times the
    precision (if the threshold was met), then the exact value of the greedy (controller, nature) pair from one sparse LU
