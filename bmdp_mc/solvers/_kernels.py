@@ -81,13 +81,7 @@ KERNELS = ("auto", "numba", "numpy")
 def select(choice: str, transitions: int) -> SimpleNamespace | None:
     """The kernels for ``choice``: ``"auto"`` by model size (:func:`for_size`), ``"numba"`` the compiled
     ones whenever numba is enabled (worth it for repeated solves once they are loaded), ``"numpy"`` none."""
-    if choice == "auto":
-        return for_size(transitions)
-    if choice == "numba":
-        return compiled() if enabled() else None
-    if choice == "numpy":
-        return None
-    raise ValueError(f"kernels must be 'auto', 'numba' or 'numpy', got {choice!r}")
+    return compiled() if selects_compiled(choice, transitions) else None
 
 
 def selects_compiled(choice: str, transitions: int) -> bool:
@@ -104,9 +98,7 @@ def for_size(transitions: int) -> SimpleNamespace | None:
     The choice depends on the model's size only, never on what the process ran before, so one model gets
     the same numbers in every process (the two paths agree to the stopping tolerance, not to the bit).
     """
-    if transitions >= THRESHOLD and enabled():
-        return compiled()
-    return None
+    return select("auto", transitions)
 
 
 def _sort_segment(start, end, succ_s, lo_s, gap_s, perm, v, sign):
@@ -251,8 +243,8 @@ def run(states, co, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, q, maximize, des
     more than :data:`LAZY_CHANGE` keeps the stored orders (:func:`sweep` with ``lazy``; at most
     :data:`LAZY_SWEEPS` in a row): any distribution inside the intervals gives at most nature's optimum, so
     the values stay below the least fixed point and still rise; the orders are brought up to date by every
-    exact sweep, and only an exact sweep stops the iteration. Bounded: Jacobi sweeps, so that sweep ``k`` is exactly the ``k``-step value.
-    Updates ``v`` in place; returns (sweeps done, converged)."""
+    exact sweep, and only an exact sweep stops the iteration. Bounded: Jacobi sweeps, so that sweep ``k`` is
+    exactly the ``k``-step value. Updates ``v`` in place; returns (sweeps done, converged)."""
     out = np.empty(len(states))
     bounds = _blocks(states, co, bo)
     work = np.empty((len(bounds) - 1 if not bounded and len(bounds) > 2 else 0, len(v)))
