@@ -119,12 +119,9 @@ class Bellman:
         if kernels is not None:
             # the compiled kernels keep the branch data in sorted order themselves (no copy in branch order:
             # ``perm`` maps back to it); P is built on demand
-            if owned:
-                self.succ_perm, self.lo_s = succ, lo
-                self.gap_s = np.asarray(upper, dtype=np.float64)
-                np.subtract(self.gap_s, lo, out=self.gap_s)
-            else:
-                self.succ_perm, self.lo_s, self.gap_s = succ.copy(), lo.copy(), np.asarray(upper, dtype=np.float64) - lo
+            gap = (np.asarray if owned else np.array)(upper, dtype=np.float64)
+            np.subtract(gap, lo, out=gap)
+            self.succ_perm, self.lo_s, self.gap_s = (succ, lo, gap) if owned else (succ.copy(), lo.copy(), gap)
             self.p_s = np.empty(self.tf)  # nature's distribution in the stored order, kept by the kernels
             kernels.weights(self.bo, self.lo_s, self.gap_s, self.rem, self.p_s)
             self._stale = True
