@@ -355,6 +355,36 @@ def test_numpy_and_compiled_paths_agree(monkeypatch):
         assert np.abs(va - vb).max() < 1e-9
 
 
+@pytest.mark.parametrize("successors", [3, 20, 60])
+def test_both_paths_agree_on_short_and_long_choices(successors):
+    """Choices of few and of many branches (the compiled kernels sort those longer than ``INSERTION_MAX`` by a
+    Shell sort, shorter ones by an insertion sort): both paths give the same values and the stored orders
+    end sorted by value, for both natures and both directions of the controller."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled): only the numpy path exists")
+    from bmdp_mc.solvers._bellman import Bellman
+
+    assert (successors > _kernels.INSERTION_MAX) == (successors == 60)
+    m = random_imdp(300, choices=2, successors=successors, exits=0.2, zero_fraction=0.3, seed=successors)
+    goal = m.labels["goal"]
+    for maximize, nature in COMBOS:
+        problem = Problem.reach(m, goal, controller=Controller.of(maximize), nature=nature)
+        a, b = (solve(problem, IVI(precision=1e-12, relative=False, kernels=k)).values for k in ("numba", "numpy"))
+        assert np.abs(a - b).max() < 1e-10
+    v = np.random.default_rng(2).random(m.num_states)
+    for nature_max in (False, True):
+        bell = Bellman(m.num_states, m.choice_offsets, m.branch_offsets, m.successors, m.lower, m.upper,
+                       nature_max=nature_max, maximize=True, kernels=_kernels.compiled())
+        q = bell.evaluate(v)
+        keys = v[bell.succ_perm] * (-1.0 if nature_max else 1.0)
+        inner = np.ones(len(keys) - 1, dtype=bool)
+        inner[bell.bo[1:-1] - 1] = False
+        assert np.all(keys[1:][inner] >= keys[:-1][inner])
+        numpy = Bellman(m.num_states, m.choice_offsets, m.branch_offsets, m.successors, m.lower, m.upper,
+                        nature_max=nature_max, maximize=True)
+        assert np.allclose(q, numpy.evaluate(v), rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("nature_max", [False, True])
 def test_optimal_support_agrees_on_both_paths(nature_max):
     """The branches some distribution optimal for nature can give mass: the compiled kernel and the numpy

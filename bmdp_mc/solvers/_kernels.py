@@ -34,6 +34,8 @@ LAZY_CHANGE = 1e-6
 #: fewer exact sweeps on the warehouse products, and none more on random models, whose values would otherwise
 #: settle at the stale orders' fixed point first.
 LAZY_SWEEPS = 4
+#: Choices with more branches than this are sorted again by a Shell sort, shorter ones by an insertion sort.
+INSERTION_MAX = 32
 #: Iterations over at least this many states sweep them in :data:`BLOCKS` blocks at once (see :func:`run`).
 PARALLEL_STATES = 20_000
 #: The number of blocks: fixed, so that the values do not depend on the machine's number of cores.
@@ -103,16 +105,19 @@ def for_size(transitions: int) -> SimpleNamespace | None:
 
 def _sort_segment(start, end, succ_s, lo_s, gap_s, perm, v, sign):
     """Sort positions ``start:end`` of the sorted-order arrays by ``sign * v[succ_s]``, moving ``succ_s``,
-    ``lo_s``, ``gap_s`` and ``perm`` together: a Shell sort (gaps 1, 4, 13, 40, ...), which for short or
-    nearly sorted segments (the stored order of the previous sweep) is an insertion sort."""
+    ``lo_s``, ``gap_s`` and ``perm`` together: an insertion sort (the stored order of the previous sweep is
+    nearly sorted), a Shell sort (gaps 1, 4, 13, 40, ...) for segments longer than :data:`INSERTION_MAX`."""
     length = end - start
     h = 1
-    while h < length // 3:
-        h = 3 * h + 1
+    if length > INSERTION_MAX:
+        while h < length // 3:
+            h = 3 * h + 1
     while h >= 1:
         for i in range(start + h, end):
+            key = sign * v[succ_s[i]]
+            if not sign * v[succ_s[i - h]] > key:
+                continue  # in place already (most positions of a nearly sorted order)
             sj, lj, gj, pj = succ_s[i], lo_s[i], gap_s[i], perm[i]
-            key = sign * v[sj]
             j = i
             while j - h >= start and sign * v[succ_s[j - h]] > key:
                 succ_s[j], lo_s[j], gap_s[j], perm[j] = succ_s[j - h], lo_s[j - h], gap_s[j - h], perm[j - h]
@@ -135,13 +140,18 @@ def weights(bo, lo_s, gap_s, rem, p_s, first=0, last=-1):
 
 
 def _resorted_value(c, bo, succ_s, lo_s, gap_s, perm, p_s, rem, v, sign):
-    """Sort choice ``c``'s branches by value again, recompute its distribution, and return its value."""
+    """Sort choice ``c``'s branches by value again, recompute its distribution (as :func:`weights`), and return
+    its value."""
     b0, b1 = bo[c], bo[c + 1]
     _sort_segment(b0, b1, succ_s, lo_s, gap_s, perm, v, sign)
-    weights(bo, lo_s, gap_s, rem, p_s, c, c + 1)
+    r = rem[c]
     acc = 0.0
     for k in range(b0, b1):
-        acc += p_s[k] * v[succ_s[k]]
+        e = min(gap_s[k], max(r, 0.0))
+        r -= e
+        p = lo_s[k] + e
+        p_s[k] = p
+        acc += p * v[succ_s[k]]
     return acc
 
 
