@@ -385,6 +385,24 @@ def test_both_paths_agree_on_short_and_long_choices(successors):
         assert np.allclose(q, numpy.evaluate(v), rtol=0, atol=1e-12)
 
 
+def test_a_compiled_operator_refuses_the_numpy_paths_methods():
+    """The numpy path's order maintenance (``sort_choices``, ``sort_all``, ``refresh``, ``apply``) would move a
+    compiled operator's successors without their bounds (it keeps no branch-order copies): refused."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled): only the numpy path exists")
+    from bmdp_mc.solvers._bellman import Bellman
+
+    m = random_imdp(50, choices=2, successors=3, seed=1)
+    bell = Bellman(m.num_states, m.choice_offsets, m.branch_offsets, m.successors, m.lower, m.upper,
+                   nature_max=False, maximize=True, kernels=_kernels.compiled())
+    v = np.random.default_rng(0).random(m.num_states)
+    for call in (lambda: bell.sort_choices(np.arange(bell.mf), v), lambda: bell.sort_all(v),
+                 lambda: bell.refresh(v), lambda: bell.apply(v)):
+        with pytest.raises(TypeError, match="numpy path"):
+            call()
+    assert bell.evaluate(v).shape == (bell.mf,)  # what a compiled operator is evaluated with
+
+
 @pytest.mark.parametrize("nature_max", [False, True])
 def test_optimal_support_agrees_on_both_paths(nature_max):
     """The branches some distribution optimal for nature can give mass: the compiled kernel and the numpy

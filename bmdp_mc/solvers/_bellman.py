@@ -149,6 +149,13 @@ class Bellman:
         self._last_in_choice = self.bo[1:] - 1  # positions whose neighbour pair crosses into the next choice
         self._reduce = np.maximum.reduceat if maximize else np.minimum.reduceat
 
+    def _numpy_only(self, name: str) -> None:
+        """Refuse ``name`` on a compiled operator: it keeps no branch-order copies, and its stored orders are
+        maintained by the kernels (:meth:`run`, :meth:`image`, :meth:`evaluate`)."""
+        if self.kernels is not None:
+            raise TypeError(f"Bellman.{name} is for the numpy path; a compiled operator is evaluated with "
+                            f"run, image or evaluate")
+
     def _new_matrix(self, data: np.ndarray, successors: np.ndarray) -> sp.csr_matrix:
         P = sp.csr_matrix((data, successors, self.bo), shape=(self.mf, self.n))
         P.has_sorted_indices = True
@@ -170,6 +177,7 @@ class Bellman:
     def sort_choices(self, choices: np.ndarray, v: np.ndarray) -> None:
         """Sort the branches of the given local choices by value and recompute their distributions (the
         numpy path: the compiled kernels sort their stored orders themselves)."""
+        self._numpy_only("sort_choices")
         if len(choices) == 0:
             return
         lens = self.blen[choices]
@@ -288,8 +296,9 @@ class Bellman:
 
         The first call sorts every choice (and computes its distribution). After that only choices whose
         slack is at most twice the drift of the values since their last check are looked at; their order
-        is checked, violated ones are sorted again, and their slack is recomputed.
+        is checked, violated ones are sorted again, and their slack is recomputed (the numpy path).
         """
+        self._numpy_only("refresh")
         if self._last is None:  # first use: every order and distribution from scratch
             self._last = v.copy()
             self.sort_all(v)
