@@ -17,6 +17,8 @@ import numpy as np
 __all__ = ["read_members", "write_archive", "typed_meta", "archive_format", "check_member_sizes", "MemberSizeError",
            "MAX_RATIO", "SAMPLE_BYTES"]
 
+#: The kinds of bmdp_mc's own archives, by the name part of their ``format`` member (before the version).
+KINDS = {"bmdp_mc-abstraction": "an abstraction file", "bmdp_mc-policy": "a policy file"}
 #: Bytes of a member compressed on trial to decide whether it is stored deflated.
 SAMPLE_BYTES = 1 << 20
 #: Most bytes deflate can give per compressed byte (its limit is about 1032); a member claiming more
@@ -103,8 +105,12 @@ def read_members(path: str | Path, *, fmt: str, kind: str, error: type[Exception
     found = members.get("format")
     if found is None or found.dtype.kind != "U" or found.shape != ():
         raise error(f"{path}: not {kind} (no format member)")
-    if str(found) != fmt:
-        raise error(f"{path}: format {str(found)!r}, this version reads {fmt!r}")
+    found = str(found)
+    if found != fmt:
+        other = KINDS.get(found.split("/")[0])
+        if other is not None and other != kind:
+            raise error(f"{path}: not {kind}: it is {other} (format {found!r}); expected format {fmt!r}")
+        raise error(f"{path}: format {found!r}, this version reads {fmt!r}")
     return members
 
 

@@ -137,8 +137,8 @@ CASES = [
     ("export-output-is-input", ["export", "A.npz", "--format", "drn", "-o", "A.npz"], "output A.npz is the input file", False),
     ("regress-junit-is-manifest", ["regress", "m.toml", "--junit", "m.toml"], "output m.toml is the input file", False),
     # wrong kind of .npz, damaged .npz
-    ("policy-as-abstraction", ["plan", "P.npz", "--spec", "F goal"], "P.npz: format", False),
-    ("abstraction-as-policy", ["simulate", "A.npz", "A.npz"], "A.npz: format", False),
+    ("policy-as-abstraction", ["plan", "P.npz", "--spec", "F goal"], "P.npz: not an abstraction file: it is a policy file", False),
+    ("abstraction-as-policy", ["simulate", "A.npz", "A.npz"], "A.npz: not a policy file: it is an abstraction file", False),
     ("npz-member-claims-8TB", ["plan", "huge.npz", "--spec", "F goal"], "claims shape (1000000000000,)", False),
     # numeric options, range-checked where parsed
     ("abstract-triangles-0", ["abstract", "W.json", "-o", "x.npz", "--triangles", "0"], "--triangles: must be at least 1", False),

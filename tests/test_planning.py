@@ -203,5 +203,13 @@ def test_policy_file_errors(corridor_plan, enclosed, tmp_path):
     np.savez(tmp_path / "other.npz", format=np.array("something-else/1"))
     with pytest.raises(PolicyFileError, match="format 'something-else/1'"):
         load_policy(tmp_path / "other.npz")
+    enclosed.save(tmp_path / "abstraction.npz")  # the two files swapped on the command line
+    with pytest.raises(PolicyFileError, match=r"abstraction.npz: not a policy file: it is an abstraction file"):
+        load_policy(tmp_path / "abstraction.npz")
+    from bmdp_mc.abstraction import load
+    from bmdp_mc.errors import AbstractionFileError
+
+    with pytest.raises(AbstractionFileError, match=r"policy.npz: not an abstraction file: it is a policy file"):
+        load(path)
     with pytest.raises(PolicyFileError, match="no such file"):
         load_policy(tmp_path / "missing.npz")
