@@ -404,6 +404,39 @@ def test_a_compiled_operator_refuses_the_numpy_paths_methods():
 
 
 @pytest.mark.parametrize("nature_max", [False, True])
+@pytest.mark.parametrize("maximize", [False, True])
+def test_qualitative_sets_agree_on_both_paths(nature_max, maximize):
+    """The value-positive and value-1 sets and the flagged-branch attractor: the compiled worklists (sums over
+    the target scattered from its reverse index; value-1 rounds that check again only the choices into the
+    states that left) give the numpy path's sets, and their witnesses are choices of their states."""
+    if not _kernels.enabled():
+        pytest.skip("numba not installed (or disabled): only the numpy path exists")
+    from bmdp_mc.solvers._graph import Graph
+
+    peeled = 0
+    for seed, exits in itertools.product(range(3), (0.0, 0.02)):
+        m = random_imdp(400, choices=3, successors=3, exits=exits, zero_fraction=0.4, point_fraction=0.2,
+                        goal_fraction=0.05, seed=seed)
+        goal = m.labels["goal"]
+        fast, slow = Graph(m, _kernels.compiled()), Graph(m, None)
+        positive = fast.positive(goal, ~goal, maximize=maximize, nature_max=nature_max)
+        assert np.array_equal(positive, slow.positive(goal, ~goal, maximize=maximize, nature_max=nature_max))
+        one, witness = fast.almost_sure(goal, ~goal, positive, maximize=maximize, nature_max=nature_max)
+        assert np.array_equal(one, slow.almost_sure(goal, ~goal, positive, maximize=maximize, nature_max=nature_max)[0])
+        peeled += bool(goal.sum() < one.sum() < positive.sum())  # value-1 rounds that had something to peel
+        flags = np.random.default_rng(seed).random(m.num_transitions) < 0.5
+        X, w = fast.attractor(goal, ~goal, controller_exists=maximize, nature_max=nature_max, flags=flags)
+        assert np.array_equal(X, slow.attractor(goal, ~goal, controller_exists=maximize, nature_max=nature_max,
+                                                flags=flags)[0])
+        for found, wit in ((one, witness), (X, w)):
+            states = np.flatnonzero(wit >= 0)
+            assert np.array_equal(fast.cs[wit[states]], states)
+            if maximize:
+                assert np.all(wit[found & ~goal] >= 0)
+    assert peeled
+
+
+@pytest.mark.parametrize("nature_max", [False, True])
 def test_optimal_support_agrees_on_both_paths(nature_max):
     """The branches some distribution optimal for nature can give mass: the compiled kernel and the numpy
     path agree, on values with many ties (where nature may move mass freely within a run of equal values)."""

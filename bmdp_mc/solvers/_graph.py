@@ -243,13 +243,13 @@ class Graph:
         if flags is not None:
             f = flags.astype(np.float64)
             rf = f[self.rev]  # read only: one array for both weights
-            mode, w1, w2, rw1, rw2, sw2 = 2, f, f, rf, rf, np.zeros(self.m)
+            mode, rw1, rw2, sw2 = 2, rf, rf, np.zeros(self.m)
         elif nature_max:
-            mode, w1, w2, rw1, rw2, sw2 = 1, self.hi, self.lo, self.rev_hi, self.rev_lo, self.sum_lo
+            mode, rw1, rw2, sw2 = 1, self.rev_hi, self.rev_lo, self.sum_lo
         else:
-            mode, w1, w2, rw1, rw2, sw2 = 0, self.lo, self.hi, self.rev_lo, self.rev_hi, self.sum_hi
-        witness = self.kernels.attractor(X, candidates, allowed, self.co, self.bo, self.succ, self.cs, self.rev_off,
-                                         self.rev_choice, w1, w2, rw1, rw2, sw2, mode, controller_exists, ONE)
+            mode, rw1, rw2, sw2 = 0, self.rev_lo, self.rev_hi, self.sum_hi
+        witness = self.kernels.attractor(X, candidates, allowed, self.co, self.bo, self.cs, self.rev_off,
+                                         self.rev_choice, rw1, rw2, sw2, mode, controller_exists, ONE)
         return X, witness
 
     # ------------------------------------------------------------------ value-0 and value-1 sets

@@ -43,7 +43,7 @@ BLOCKS = 2
 
 _compiled: SimpleNamespace | None = None
 _ORDER = ("_sort_segment", "weights", "_resorted_value", "sweep", "_blocks", "_sweep_blocks", "run", "gap_met",
-          "run_interval", "distributions", "optimal_support", "attractor", "almost_sure")
+          "run_interval", "distributions", "optimal_support", "attractor", "_keeps", "almost_sure")
 #: The kernels compiled with ``parallel=True``: the loop over blocks runs in parallel threads, and the drivers
 #: that call it are compiled the same way, since numba's cache gives back a function without ``parallel``
 #: that calls one with it wrongly from its second specialisation on (a segmentation fault on loading it:
@@ -372,16 +372,17 @@ def optimal_support(bo, succ_s, lo_s, gap_s, perm, p_s, v, tie, out):
             k = j
 
 
-def attractor(X, candidates, allowed, co, bo, succ, cs, rev_off, rev_choice, w1, w2, rw1, rw2, sum_w2,
-              mode, controller_exists, one):
+def attractor(X, candidates, allowed, co, bo, cs, rev_off, rev_choice, rw1, rw2, sum_w2, mode, controller_exists, one):
     """Worklist attractor (see :meth:`bmdp_mc.solvers._graph.Graph.attractor`); updates ``X`` in place and
     returns the witness choice per state (-1 where none).
 
     ``mode`` 0: nature must put mass on X  (s1 > 0 or (s2 > 0 and sum_w2 - s2 < one), with w1 = lo, w2 = hi);
     ``mode`` 1: nature can put mass on X   (s1 > 0 and (s2 > 0 or sum_w2 - s2 < one), with w1 = hi, w2 = lo);
     ``mode`` 2: a flagged branch leads into X (s1 > 0, with w1 = flags).
-    ``rw1``/``rw2`` are the weights in reverse-index order (``w[rev]``), read sequentially by the worklist.
-    Only *live* choices (allowed, of an open candidate state, not yet satisfied) are updated.
+    ``rw1``/``rw2`` are the weights in reverse-index order (``w[rev]``), read sequentially: the sums over
+    the successors in the given ``X`` are scattered from its states (in increasing order of successor, as
+    a choice's branches are), then the worklist adds each new state's. Only *live* choices (allowed, of an
+    open candidate state, not yet satisfied) are updated.
     """
     n = len(co) - 1
     m = len(bo) - 1
@@ -393,6 +394,12 @@ def attractor(X, candidates, allowed, co, bo, succ, cs, rev_off, rev_choice, w1,
     queue = np.empty(n, dtype=np.int64)
     head = 0
     tail = 0
+    for j in range(n):
+        if X[j]:
+            for r in range(rev_off[j], rev_off[j + 1]):
+                c = rev_choice[r]
+                s1[c] += rw1[r]
+                s2[c] += rw2[r]
     for s in range(n):
         if X[s] or not candidates[s]:
             continue
@@ -400,14 +407,8 @@ def attractor(X, candidates, allowed, co, bo, succ, cs, rev_off, rev_choice, w1,
         for c in range(co[s], co[s + 1]):
             if not allowed[c]:
                 continue
-            a = 0.0
-            b = 0.0
-            for k in range(bo[c], bo[c + 1]):
-                if X[succ[k]]:
-                    a += w1[k]
-                    b += w2[k]
-            s1[c] = a
-            s2[c] = b
+            a = s1[c]
+            b = s2[c]
             if mode == 0:
                 h = a > 0.0 or (b > 0.0 and sum_w2[c] - b < one)
             elif mode == 1:
@@ -463,44 +464,61 @@ def attractor(X, candidates, allowed, co, bo, succ, cs, rev_off, rev_choice, w1,
     return witness
 
 
+def _keeps(c, bo, succ, lo, hi, Y, nature_max, one):
+    """Whether nature can (``nature_max``) or must keep choice ``c``'s mass inside ``Y``."""
+    l_in = 0.0
+    h_in = 0.0
+    l_out = 0.0
+    h_out = 0.0
+    for k in range(bo[c], bo[c + 1]):
+        if Y[succ[k]]:
+            l_in += lo[k]
+            h_in += hi[k]
+        else:
+            l_out += lo[k]
+            h_out += hi[k]
+    if nature_max:
+        return l_out == 0.0 and (h_out == 0.0 or h_in >= one)
+    return h_out == 0.0 or (l_out == 0.0 and l_in >= one)
+
+
 def almost_sure(target, candidates, Y, co, bo, succ, lo, hi, cs, rev_off, rev_choice, rev_lo, rev_hi, sum_lo,
                 sum_hi, nature_max, controller_exists, one):
     """Greatest ``Y`` (starting from the given one, updated in place) equal to the attractor of ``target`` inside
     ``Y`` using only choices that keep nature inside ``Y`` (see :meth:`bmdp_mc.solvers._graph.Graph.almost_sure`).
-    Returns the witness choices of the last attractor."""
+    Returns the witness choices of the last attractor.
+
+    As ``Y`` shrinks, a choice can only stop keeping nature inside it, and only through a successor that
+    left it: after the first round, only the allowed choices into the states that left are checked again."""
     m = len(bo) - 1
+    n = len(Y)
     allowed = np.empty(m, dtype=np.bool_)
-    inside = np.empty(len(Y), dtype=np.bool_)
+    inside = np.empty(n, dtype=np.bool_)
+    left = np.empty(n, dtype=np.int64)  # the states that left Y in the last round
+    gone = 0
     if nature_max:
-        mode, w1, w2, rw1, rw2, sw2 = 1, hi, lo, rev_hi, rev_lo, sum_lo
+        mode, rw1, rw2, sw2 = 1, rev_hi, rev_lo, sum_lo
     else:
-        mode, w1, w2, rw1, rw2, sw2 = 0, lo, hi, rev_lo, rev_hi, sum_hi
+        mode, rw1, rw2, sw2 = 0, rev_lo, rev_hi, sum_hi
+    for c in range(m):
+        allowed[c] = _keeps(c, bo, succ, lo, hi, Y, nature_max, one)
     while True:
-        for c in range(m):
-            l_in = 0.0
-            h_in = 0.0
-            l_out = 0.0
-            h_out = 0.0
-            for k in range(bo[c], bo[c + 1]):
-                if Y[succ[k]]:
-                    l_in += lo[k]
-                    h_in += hi[k]
-                else:
-                    l_out += lo[k]
-                    h_out += hi[k]
-            if nature_max:
-                allowed[c] = l_out == 0.0 and (h_out == 0.0 or h_in >= one)
-            else:
-                allowed[c] = h_out == 0.0 or (l_out == 0.0 and l_in >= one)
-        for s in range(len(Y)):
+        for i in range(gone):
+            j = left[i]
+            for r in range(rev_off[j], rev_off[j + 1]):
+                c = rev_choice[r]
+                if allowed[c]:
+                    allowed[c] = _keeps(c, bo, succ, lo, hi, Y, nature_max, one)
+        for s in range(n):
             inside[s] = candidates[s] and Y[s]
         X = target.copy()
-        witness = attractor(X, inside, allowed, co, bo, succ, cs, rev_off, rev_choice, w1, w2, rw1, rw2, sw2,
-                            mode, controller_exists, one)
-        same = True
-        for s in range(len(Y)):
+        witness = attractor(X, inside, allowed, co, bo, cs, rev_off, rev_choice, rw1, rw2, sw2, mode,
+                            controller_exists, one)
+        gone = 0
+        for s in range(n):
             if X[s] != Y[s]:
-                same = False
+                left[gone] = s
+                gone += 1
             Y[s] = X[s]
-        if same:
+        if gone == 0:
             return witness
