@@ -73,7 +73,9 @@ __all__ = [
     "PLAN_BYTES_PER_TRANSITION",
     "COMPILED_PLAN_BYTES_PER_TRANSITION",
     "PRODUCT_BYTES_PER_TRANSITION",
+    "PLAN_FIXED_BYTES",
     "plan_bytes_per_transition",
+    "plan_bytes",
 ]
 
 #: Format identifier and version of policy files.
@@ -91,9 +93,13 @@ POLICIES: tuple[str, ...] = ("pessimistic", "optimistic")
 #: solvers' sorted copies of the branches, with the numpy paths (216 bytes traced on the warehouse's phiS,
 #: rounded up for the process's own) ...
 PLAN_BYTES_PER_TRANSITION = 300
-#: ... and with the compiled kernels (peak resident memory above the loaded abstraction: 131 and 147 bytes
-#: on the 100 x 100 warehouse's phiS and phiG products, 50 and 100 million transitions) ...
-COMPILED_PLAN_BYTES_PER_TRANSITION = 160
+#: ... and with the compiled kernels (121 bytes traced on the warehouse's products; peak resident memory above
+#: the loaded abstraction: 114 and 115 bytes on the 100 x 100 warehouse's phiS and phiG products, 50 and 100
+#: million transitions) ...
+COMPILED_PLAN_BYTES_PER_TRANSITION = 125
+#: ... plus what a plan allocates whatever its size (0.4 MB traced beyond the per-transition bytes on a
+#: product of 14,098 transitions) ...
+PLAN_FIXED_BYTES = 1 << 20
 #: ... and of building the product alone (measured 55 to 60 bytes).
 PRODUCT_BYTES_PER_TRANSITION = 64
 
@@ -357,10 +363,16 @@ def plan_bytes_per_transition(kernels: str, transitions: int) -> int:
     return COMPILED_PLAN_BYTES_PER_TRANSITION if selects_compiled(kernels, transitions) else PLAN_BYTES_PER_TRANSITION
 
 
+def plan_bytes(kernels: str, transitions: int) -> int:
+    """A plan's estimated peak memory in bytes, for a product of ``transitions`` solved with ``kernels``: what
+    the budget check takes."""
+    return plan_bytes_per_transition(kernels, transitions) * transitions + PLAN_FIXED_BYTES
+
+
 def _refuse(spec: str, size: str, transitions: int, max_memory: int, kernels: str) -> None:
     """Raise :class:`~bmdp_mc.errors.ResourceError` if planning a product of ``transitions`` transitions
     with ``kernels`` would exceed ``max_memory`` bytes."""
-    need = plan_bytes_per_transition(kernels, transitions) * transitions
+    need = plan_bytes(kernels, transitions)
     if need > max_memory:
         raise ResourceError(
             f"refusing to plan {spec!r}: {size}, and planning would need about {need / 2**30:.1f} GiB of memory, "

@@ -181,9 +181,10 @@ CASES = [
     ("abstract-1e9-coordinates", ["abstract", "far.json", "-o", "x.npz"], "refusing to build: the abstraction would need about", False),
     ("abstract-over-budget", ["abstract", "W.json", "-o", "x.npz", "--max-memory", "10M"], "raise the budget with --max-memory", False),
     ("run-over-budget", ["run", "--workspace", "far9.json", "--out", "runout"], "refusing to build", False),
-    # the warehouse's build fits in 500 MB, its phiG plan (about 4 million product transitions, some 600 MB
-    # with the compiled kernels) does not
-    ("run-plans-over-budget", ["run", "--workspace", str(WAREHOUSE), "--out", "runout", "--max-memory", "500M"],
+    # the warehouse's build in one process fits in 400 MB (estimated 210 MB), its phiG plan (about 4 million
+    # product transitions, estimated 475 MB with the compiled kernels) does not
+    ("run-plans-over-budget", ["run", "--workspace", str(WAREHOUSE), "--out", "runout", "--jobs", "1",
+                               "--max-memory", "400M"],
      "refusing to start: planning phiG on this map would need about", False),
     ("plan-over-budget", ["plan", "A.npz", "--spec", "F goal", "--max-memory", "1K"],
      "refusing to plan 'F goal': its product", False),

@@ -131,7 +131,8 @@ def test_memory_budget_refuses_before_the_work(corridor, corridor_plan, monkeypa
     import bmdp_mc.planning as planning
 
     transitions = corridor_plan.product.imdp.num_transitions
-    need = PLAN_BYTES_PER_TRANSITION * transitions
+    need = planning.plan_bytes("auto", transitions)
+    assert need == PLAN_BYTES_PER_TRANSITION * transitions + planning.PLAN_FIXED_BYTES  # numpy path at this size
     called = []
     real = planning.build_product
     monkeypatch.setattr(planning, "build_product", lambda *a: called.append(1) or real(*a))
@@ -152,7 +153,7 @@ def test_a_plans_traced_peak_memory_is_within_its_estimate(corridor, kernels):
     own gathered branches in place, without the copies it once made."""
     import tracemalloc
 
-    from bmdp_mc.planning import plan_bytes_per_transition
+    from bmdp_mc.planning import plan_bytes, plan_bytes_per_transition
     from bmdp_mc.solvers import _kernels
 
     if kernels == "numba" and not _kernels.enabled():
@@ -167,7 +168,7 @@ def test_a_plans_traced_peak_memory_is_within_its_estimate(corridor, kernels):
     transitions = result.product.imdp.num_transitions
     assert plan_bytes_per_transition(kernels, transitions) == (
         COMPILED_PLAN_BYTES_PER_TRANSITION if kernels == "numba" else PLAN_BYTES_PER_TRANSITION)
-    assert peak <= plan_bytes_per_transition(kernels, transitions) * transitions
+    assert peak <= plan_bytes(kernels, transitions)
 
 
 def test_start_option(corridor):

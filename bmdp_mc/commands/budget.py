@@ -101,13 +101,13 @@ def check_plans(estimate: BuildEstimate, specs: dict[str, str], region_names: tu
     ``estimate`` would exceed ``max_memory`` bytes: the product has up to one copy of the abstraction's
     (estimated) transitions per DFA state that is neither accepting nor rejecting."""
     from ..experiment import PLAN_KERNELS
-    from ..planning import plan_bytes_per_transition
+    from ..planning import plan_bytes
     from ..region_automaton import region_automaton
 
     transitions = estimate.triangles * TRANSITIONS_PER_TRIANGLE
     for name, spec in specs.items():
         live = region_automaton(spec, region_names)[1].live
-        need = plan_bytes_per_transition(PLAN_KERNELS, live * transitions) * live * transitions
+        need = plan_bytes(PLAN_KERNELS, live * transitions)
         if need > max_memory:
             raise ResourceError(
                 f"refusing to start: planning {name} on this map would need about {format_bytes(need)} of memory "

@@ -241,8 +241,7 @@ class Graph:
         if allowed is None:
             allowed = np.ones(self.m, dtype=bool)
         if flags is not None:
-            f = flags.astype(np.float64)
-            rf = f[self.rev]  # read only: one array for both weights
+            rf = np.asarray(flags, dtype=bool)[self.rev]  # read only: one array for both weights (True counts 1)
             mode, rw1, rw2, sw2 = 2, rf, rf, np.zeros(self.m)
         elif nature_max:
             mode, rw1, rw2, sw2 = 1, self.rev_hi, self.rev_lo, self.sum_lo

@@ -570,8 +570,13 @@ def _attaining(model, graph, bell, F, q, v, best, rep, one, pol, *, nature_max, 
     flags = None
     if nature_max:
         support = bell.optimal_support(v, tie=max(1e-12, 10 * tolerance))
+        # the operator's branches are those of its choices, in increasing order: a mask, not an index (8 bytes
+        # per transition at the plan's peak of memory)
+        chosen = np.zeros(model.num_choices, dtype=bool)
+        chosen[bell.choices] = True
         flags = np.zeros(model.num_transitions, dtype=bool)
-        flags[ranges(model.branch_offsets[bell.choices], bell.blen)] = support
+        flags[np.repeat(chosen, graph.blen)] = support
+        del support, chosen
     eps = max(1e-9, 100 * tolerance)
     done = np.zeros(len(F), dtype=bool)
     while True:
