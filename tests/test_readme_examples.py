@@ -64,10 +64,10 @@ EXCLUDED: dict[str, str] = {
                                                                           "tests/test_cluster.py starts them",
     "bmdp-mc run --workspace warehouse_50.json --runs 100 --out out50": "the main job on a 50 m map (about half an hour)",
     "bmdp-mc abstract models/warehouse_100.json -o w100.npz": "a build of about 4.5 minutes",
-    "bmdp-mc plan w100.npz --spec \"$PHIG\" --max-memory 15G --json -o phiG.npz":
-        "a plan of 13 GiB on the 100 m map's abstraction (a build of about 4.5 minutes)",
-    "bmdp-mc plan w100.npz --spec \"$PHIS\" --max-memory 15G --json -o phiS.npz":
-        "a plan of 7 GiB on the 100 m map's abstraction (a build of about 4.5 minutes)",
+    "bmdp-mc plan w100.npz --spec \"$PHIG\" --json -o phiG.npz":
+        "a plan of 12 GiB on the 100 m map's abstraction (a build of about 4.5 minutes)",
+    "bmdp-mc plan w100.npz --spec \"$PHIS\" --json -o phiS.npz":
+        "a plan of 6 GiB on the 100 m map's abstraction (a build of about 4.5 minutes)",
     "bmdp-mc simulate w100.npz phiG.npz --runs 100 --json": "needs the 100 m map's abstraction and phiG plan",
     "bmdp-mc simulate w100.npz phiS.npz --runs 100 --json": "needs the 100 m map's abstraction and phiS plan",
     "bmdp-mc run [--workspace JSON] [--runs 1000] [--seed 0] [--out out] [--density 750] [--triangles N]":
